@@ -1,0 +1,26 @@
+# einexus: the EI-Nexus reproducibility workflow. Rules live in workflow/rules/, one file per stage; each
+# calls one `einexus` subcommand. The main target:  snakemake --cores 2 results/table_rpe.csv
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "config.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/data.smk"
+include: "workflow/rules/benchmark.smk"
+
+
+onstart:
+    # The MLflow store and its experiments are created here, once, in the main process: parallel jobs
+    # would race in the schema migration of a fresh sqlite database.
+    shell("mkdir -p logs && einexus mlflow-init --artifact-root {MLFLOW_ARTIFACTS} > logs/mlflow_init.log 2>&1")
+
+
+rule all:
+    input:
+        MVSEC_PAIRS,
+        "results/figure_benchmark_pairs.png",
+    default_target: True

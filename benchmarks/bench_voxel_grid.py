@@ -1,0 +1,100 @@
+"""Time ``einexus.events.voxel_grid`` against the torch reference in the same run, single-threaded.
+
+Both run on one thread so the ratio compares algorithms, not core counts: the BLAS/OpenMP
+thread variables are set to 1 *before* numpy and torch are imported (numpy reads them at import),
+and ``torch.set_num_threads(1)`` is called. The voxel grid itself uses no BLAS; the variables only
+stop a threaded library from skewing either side.
+
+Usage (from the repository root)::
+
+    python benchmarks/bench_voxel_grid.py --events 1000000 --bins 16 --height 260 --width 346 --repeats 5
+
+Prints a table (implementation, median ms, ratio vs reference) and exits non-zero if the two
+outputs disagree beyond ``--atol``.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks.reference_voxel import reference_voxel_grid  # noqa: E402
+from einexus.events import voxel_grid  # noqa: E402
+
+
+def make_events(n: int, height: int, width: int, seed: int) -> tuple[np.ndarray, ...]:
+    """Seeded uniform events over the sensor (float coordinates, sorted t over 50 ms, p = +-1)."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-0.5, width - 0.5, n).astype(np.float32)
+    y = rng.uniform(-0.5, height - 0.5, n).astype(np.float32)
+    t = 1_000.0 + np.sort(rng.uniform(0.0, 0.05, n))
+    p = rng.choice(np.array([-1, 1], dtype=np.int8), n)
+    return x, y, t, p
+
+
+def median_ms(fn: Callable[[], np.ndarray], repeats: int) -> tuple[float, np.ndarray]:
+    """One warm-up call, then the median wall time of ``repeats`` calls, in milliseconds."""
+    out = fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times) * 1e3, out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--events", type=int, default=1_000_000)
+    parser.add_argument("--bins", type=int, default=16)
+    parser.add_argument("--height", type=int, default=260)
+    parser.add_argument("--width", type=int, default=346)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--atol", type=float, default=1e-4)
+    parser.add_argument("--no-normalize", dest="normalize", action="store_false")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+
+    x, y, t, p = make_events(args.events, args.height, args.width, args.seed)
+    shape = (args.bins, args.height, args.width)
+    ref_ms, ref = median_ms(
+        lambda: reference_voxel_grid(x, y, t, p, *shape, normalize=args.normalize), args.repeats
+    )
+    ours_ms, ours = median_ms(lambda: voxel_grid(x, y, t, p, *shape, normalize=args.normalize), args.repeats)
+    agree = bool(np.allclose(ours, ref, rtol=0, atol=args.atol))
+    max_diff = float(np.abs(ours.astype(np.float64) - ref).max())
+
+    print(
+        f"voxel grid: {args.events} events -> {args.bins}x{args.height}x{args.width}, "
+        f"normalize={args.normalize}, median of {args.repeats} after 1 warm-up, 1 thread "
+        f"(numpy {np.__version__}, torch {torch.__version__}, {platform.processor() or platform.machine()})"
+    )
+    rows = [
+        ("reference (torch index_put_, 8 corners)", ref_ms),
+        ("einexus.events.voxel_grid (numpy)", ours_ms),
+    ]
+    width = max(len(name) for name, _ in rows)
+    print(f"{'implementation':<{width}}  {'median ms':>10}  {'ratio vs ref':>12}")
+    for name, ms in rows:
+        print(f"{name:<{width}}  {ms:>10.1f}  {ms / ref_ms:>12.3f}")
+    print(f"outputs agree (atol={args.atol:g}): {agree}; max |diff| = {max_diff:.2e}")
+    return 0 if agree else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""The configuration: merge the chosen scale preset into the base values, then validate against the schema.
+
+Validation uses jsonschema, the validator behind Snakemake's ``validate()``, so that a bad value is reported
+as one line naming its key instead of a schema dump.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import yaml
+
+from einexus.errors import ConfigError
+
+
+def deep_merge(base: dict, override: dict) -> dict:
+    """A copy of ``base`` with ``override`` merged in; nested dicts merge, everything else replaces."""
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _key_path(error: jsonschema.ValidationError) -> str:
+    path = ".".join(str(p) for p in error.absolute_path)
+    if error.validator == "additionalProperties":
+        return path or "<top level>"
+    if error.validator == "required":
+        missing = error.message.split("'")[1] if "'" in error.message else "?"
+        return f"{path}.{missing}" if path else missing
+    return path or "<top level>"
+
+
+def validate(config: dict, schema: dict, source: str = "config") -> None:
+    """Raise ConfigError with one line naming the first offending key."""
+    validator = jsonschema.Draft7Validator(schema)
+    error = jsonschema.exceptions.best_match(validator.iter_errors(config))
+    if error is None:
+        return
+    key = _key_path(error)
+    if error.validator == "required":
+        raise ConfigError(key, "is missing", source)
+    if error.validator == "additionalProperties":
+        extra = sorted(set(error.instance) - set(error.schema.get("properties", {})))
+        raise ConfigError(
+            f"{key}.{extra[0]}" if key != "<top level>" else extra[0], "is not a known key", source
+        )
+    raise ConfigError(key, f"is invalid: {error.message}", source)
+
+
+def resolve(config: dict[str, Any], schema_path: str | Path, source: str = "config") -> dict[str, Any]:
+    """The effective configuration: base values with the preset merged in, validated."""
+    schema = yaml.safe_load(Path(schema_path).read_text())
+    presets = config.get("presets", {}) or {}
+    preset = config.get("preset")
+    if preset not in presets:
+        raise ConfigError("preset", f"is {preset!r}, expected one of {sorted(presets)}", source)
+    merged = deep_merge({k: v for k, v in config.items() if k != "presets"}, presets[preset] or {})
+    validate(merged, schema, source)
+    if merged["benchmark"]["mvsec"]["overlap_min"] >= merged["benchmark"]["mvsec"]["overlap_max"]:
+        raise ConfigError("benchmark.mvsec.overlap_min", "must be below overlap_max", source)
+    return merged
+
+
+def config_hash(config: Any) -> str:
+    """A short, stable hash of a (slice of the) configuration, for provenance tags."""
+    blob = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]

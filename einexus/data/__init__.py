@@ -1,0 +1,1 @@
+"""Data sources: camera models, event simulation and dataset loaders."""

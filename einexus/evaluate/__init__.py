@@ -1,0 +1,1 @@
+"""Evaluation: the paper's keypoint, descriptor, matching, homography and relative-pose metrics."""

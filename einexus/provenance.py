@@ -1,0 +1,41 @@
+"""What produced a result: package version, git commit (and whether the tree was dirty), config hash, seed."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+from einexus import __version__
+from einexus.config import config_hash
+
+
+def _git(*args: str, cwd: Path) -> str | None:
+    try:
+        out = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=10, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip()
+
+
+def git_state(cwd: str | Path = ".") -> tuple[str, bool]:
+    """(commit, dirty) of the working tree, or ('unknown', False) outside a git checkout."""
+    cwd = Path(cwd)
+    commit = _git("rev-parse", "HEAD", cwd=cwd)
+    if not commit:
+        return "unknown", False
+    status = _git("status", "--porcelain", "--untracked-files=no", cwd=cwd)
+    return commit, bool(status)
+
+
+def provenance(config_slice: dict, seed: int | None = None) -> dict[str, str]:
+    """Provenance attributes for a result file or an MLflow run."""
+    commit, dirty = git_state()
+    out = {
+        "einexus_version": __version__,
+        "git_commit": commit,
+        "git_dirty": str(dirty).lower(),
+        "config_hash": config_hash(config_slice),
+    }
+    if seed is not None:
+        out["seed"] = str(seed)
+    return out

@@ -1,0 +1,79 @@
+"""``figure_benchmark_pairs.png``: benchmark pairs as an event image beside its frame, with ground-truth
+correspondences from depth and pose drawn across."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from einexus.benchmark import POSE_COLUMNS  # noqa: E402
+from einexus.data.sequence import Sequence  # noqa: E402
+from einexus.geometry import grid_pixels, warp_with_depth  # noqa: E402
+from einexus.io import atomic_path  # noqa: E402
+
+
+def event_image(seq: Sequence, t_end: float, dt: float) -> np.ndarray:
+    """RGB picture of a window: positive events red, negative blue, on white."""
+    ev = seq.events_between(t_end - dt, t_end)
+    img = np.ones((seq.height, seq.width, 3), dtype=np.float32)
+    xi = np.rint(ev.x).astype(int)
+    yi = np.rint(ev.y).astype(int)
+    for polarity, channels in ((1, (1, 2)), (-1, (0, 1))):
+        m = ev.p == polarity
+        counts = np.bincount(yi[m] * seq.width + xi[m], minlength=seq.width * seq.height)
+        strength = np.clip(counts.reshape(seq.height, seq.width) / 3.0, 0, 1)
+        for c in channels:
+            img[..., c] -= strength * 0.9
+    return np.clip(img, 0, 1)
+
+
+def figure_benchmark_pairs(
+    pairs: pd.DataFrame,
+    sequences: dict[str, Path],
+    out: Path,
+    count: int,
+    dt: float,
+    seed: int,
+    lines: int = 25,
+) -> None:
+    """Draw ``count`` pairs, chosen with ``seed``."""
+    rng = np.random.default_rng(seed)
+    chosen = pairs.iloc[np.sort(rng.choice(len(pairs), size=min(count, len(pairs)), replace=False))]
+    fig, axes = plt.subplots(len(chosen), 1, figsize=(9, 3.4 * max(len(chosen), 1)), squeeze=False)
+    for ax, (_, row) in zip(axes[:, 0], chosen.iterrows(), strict=True):
+        with Sequence.open(sequences[row["sequence"]]) as seq:
+            left = event_image(seq, row["event_t"], dt)
+            frame = seq.image(int(row["image1_index"]))
+            right = np.repeat(frame[..., None] / 255.0, 3, axis=2)
+            T = row[POSE_COLUMNS].to_numpy(dtype=np.float64).reshape(4, 4)
+            warp = warp_with_depth(
+                seq.depth(int(row["view0"])),
+                seq.depth(int(row["view1"])),
+                seq.K,
+                T,
+                grid_pixels(seq.height, seq.width, 8),
+            )
+        ax.imshow(np.concatenate([left, right], axis=1))
+        visible = np.flatnonzero(warp.visible)
+        pick = rng.choice(visible, size=min(lines, len(visible)), replace=False) if len(visible) else []
+        for k in pick:
+            x0, y0 = warp.pixels0[k]
+            x1, y1 = warp.pixels1[k]
+            ax.plot([x0, x1 + seq.width], [y0, y1], "-", lw=0.8, color="limegreen")
+            ax.plot([x0, x1 + seq.width], [y0, y1], ".", ms=3, color="darkgreen")
+        ax.set_title(
+            f"{row['sequence']}  events at view {row['view0']}  |  image at view {row['view1']}  "
+            f"(overlap {row['overlap']:.2f})",
+            fontsize=9,
+        )
+        ax.axis("off")
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)

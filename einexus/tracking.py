@@ -1,0 +1,125 @@
+"""MLflow: one run per Snakemake job, in an experiment named after the stage.
+
+The database and every experiment are created once, in Snakemake's main process (``onstart``): a fresh
+sqlite store migrated by parallel jobs crashes, and a parallel ``set_experiment`` can file runs under
+Default. Jobs look their experiment up by name and pass its id; writes to a locked database are retried.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import time
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import Any, TypeVar
+
+from einexus.io import write_text_atomic
+
+STAGES = ("data", "benchmark", "extractors", "lfd", "baselines", "matcher", "evaluate", "tables")
+DEFAULT_URI = "sqlite:///mlflow.db"
+T = TypeVar("T")
+
+
+def tracking_uri() -> str:
+    return os.environ.get("MLFLOW_TRACKING_URI", DEFAULT_URI)
+
+
+def _retry(fn: Callable[..., T], *args: Any, attempts: int = 12, **kwargs: Any) -> T:
+    """Call ``fn``, retrying with jittered back-off while the store reports a lock or a busy connection."""
+    delay = 0.2
+    for attempt in range(attempts):
+        try:
+            return fn(*args, **kwargs)
+        except Exception as err:  # MLflow wraps sqlite's OperationalError in several exception types
+            text = str(err).lower()
+            if attempt == attempts - 1 or not ("locked" in text or "busy" in text):
+                raise
+            time.sleep(delay * (1 + random.random()))
+            delay = min(delay * 2, 10.0)
+    raise AssertionError("unreachable")
+
+
+def init_tracking(artifact_root: str | Path, stages: tuple[str, ...] = STAGES) -> dict[str, str]:
+    """Create the store and one experiment per stage (main process only); returns name -> id."""
+    import mlflow
+
+    mlflow.set_tracking_uri(tracking_uri())
+    client = mlflow.MlflowClient()
+    root = Path(artifact_root).resolve()
+    ids = {}
+    for stage in stages:
+        exp = client.get_experiment_by_name(stage)
+        if exp is None:
+            ids[stage] = client.create_experiment(stage, artifact_location=(root / stage).as_uri())
+        else:
+            ids[stage] = exp.experiment_id
+    return ids
+
+
+def _flatten(params: dict, prefix: str = "") -> dict[str, str]:
+    out = {}
+    for key, value in params.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{name}."))
+        else:
+            out[name] = str(value)[:6000]
+    return out
+
+
+class JobRun:
+    """A handle on the active run that retries every write."""
+
+    def __init__(self, client: Any, run_id: str):
+        self._client = client
+        self.run_id = run_id
+
+    def log_metrics(self, metrics: dict[str, float], step: int = 0) -> None:
+        import mlflow.entities
+
+        now = int(time.time() * 1000)
+        batch = [mlflow.entities.Metric(k, float(v), now, step) for k, v in metrics.items()]
+        _retry(self._client.log_batch, self.run_id, metrics=batch)
+
+    def log_series(self, key: str, values: Iterable[float]) -> None:
+        """A whole curve in batches, one step per value (a distribution, a loss curve)."""
+        import mlflow.entities
+
+        now = int(time.time() * 1000)
+        batch = [mlflow.entities.Metric(key, float(v), now, k) for k, v in enumerate(values)]
+        for start in range(0, len(batch), 1000):
+            _retry(self._client.log_batch, self.run_id, metrics=batch[start : start + 1000])
+
+    def log_artifact(self, path: str | Path, subdir: str | None = None) -> None:
+        _retry(self._client.log_artifact, self.run_id, str(path), subdir)
+
+
+@contextlib.contextmanager
+def job_run(
+    stage: str, name: str, params: dict, tags: dict[str, str], run_id_path: str | Path
+) -> Iterator[JobRun]:
+    """One MLflow run for one job: FINISHED with its id written beside the output, or FAILED."""
+    import mlflow
+
+    client = mlflow.MlflowClient(tracking_uri=tracking_uri())
+    exp = _retry(client.get_experiment_by_name, stage)
+    if exp is None:  # a job started outside Snakemake: this process is alone, so creating is safe
+        experiment_id = _retry(client.create_experiment, stage)
+    else:
+        experiment_id = exp.experiment_id
+    run = _retry(client.create_run, experiment_id, run_name=name, tags={"stage": stage, **tags})
+    run_id = run.info.run_id
+    handle = JobRun(client, run_id)
+    try:
+        flat = _flatten(params)
+        items = [mlflow.entities.Param(k, v) for k, v in flat.items()]
+        for start in range(0, len(items), 100):
+            _retry(client.log_batch, run_id, params=items[start : start + 100])
+        yield handle
+    except BaseException:
+        _retry(client.set_terminated, run_id, "FAILED")
+        raise
+    _retry(client.set_terminated, run_id, "FINISHED")
+    write_text_atomic(run_id_path, run_id + "\n")

@@ -1,0 +1,62 @@
+"""Shared fixtures: the repository root, and one real Snakemake run of the smoke preset for the session."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+
+
+def run_snakemake(
+    workdir: Path, *targets: str, cores: int = 2, flags: tuple[str, ...] = (), config: tuple[str, ...] = ()
+) -> subprocess.CompletedProcess:
+    """Run the project's Snakefile in ``workdir`` (holding its own config.yaml), as a user would."""
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{workdir / 'mlflow.db'}"}
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    cmd = [
+        sys.executable,
+        "-m",
+        "snakemake",
+        *targets,
+        "--snakefile",
+        str(ROOT / "Snakefile"),
+        "--directory",
+        str(workdir),
+        "--cores",
+        str(cores),
+        *flags,
+        "--config",
+        "preset=smoke",
+        *config,
+    ]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1200)
+
+
+def smoke_workdir(tmp: Path) -> Path:
+    tmp.mkdir(parents=True, exist_ok=True)
+    shutil.copy(ROOT / "config.yaml", tmp / "config.yaml")
+    return tmp
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory) -> Path:
+    """The smoke preset's pairs file and figure, built by the real DAG; returns the working directory."""
+    work = smoke_workdir(tmp_path_factory.mktemp("smoke"))
+    proc = run_snakemake(work, "data/benchmarks/mvsec_rpe.csv", "results/figure_benchmark_pairs.png")
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return work
+
+
+def shared_file(relative: str) -> Path:
+    """A file of ../shared, or a skip saying it is missing."""
+    path = SHARED / relative
+    if not path.exists():
+        pytest.skip(f"{path} is not present (../shared is beside the checkout in CI)")
+    return path

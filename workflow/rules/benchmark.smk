@@ -1,0 +1,37 @@
+# Benchmark stage: the MVSEC-RPE pairs (and the training pairs later stages use), and their figure.
+
+
+rule mvsec_benchmark:
+    input:
+        test=[rectified(s) for s in MVSEC_TEST],
+        train=[rectified(s) for s in MVSEC_TRAIN],
+    output:
+        pairs=MVSEC_PAIRS,
+        train_pairs="data/benchmarks/mvsec_train_pairs.csv",
+        run_id=f"{MVSEC_PAIRS}.run_id",
+    params:
+        cfg=lambda w: params_json("benchmark"),
+    log:
+        "logs/benchmark/mvsec_benchmark.log",
+    benchmark:
+        "logs/bench/mvsec_benchmark.tsv"
+    shell:
+        "einexus benchmark --params {params.cfg:q} --test {input.test} --train {input.train}"
+        " --out {output.pairs} --train-out {output.train_pairs} --run-id {output.run_id} &> {log}"
+
+
+rule figure_benchmark_pairs:
+    input:
+        pairs=MVSEC_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        "results/figure_benchmark_pairs.png",
+    params:
+        cfg=lambda w: params_json("benchmark"),
+    log:
+        "logs/benchmark/figure_benchmark_pairs.log",
+    benchmark:
+        "logs/bench/figure_benchmark_pairs.tsv"
+    shell:
+        "einexus figure-pairs --params {params.cfg:q} --pairs {input.pairs} --sequences {input.sequences}"
+        " --out {output} &> {log}"

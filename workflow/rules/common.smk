@@ -1,0 +1,51 @@
+# Shared wiring: the validated configuration, paths, and the JSON parameter slices handed to each job.
+import json
+import os
+from pathlib import Path
+
+from einexus import __version__
+from einexus.config import resolve
+from einexus.errors import ConfigError
+
+try:
+    CFG = resolve(config, Path(workflow.current_basedir).parent / "schemas" / "config.schema.yaml")
+except ConfigError as err:
+    raise SystemExit(f"einexus: {err}")
+
+# Jobs inherit this; a tracking server exported by the user wins over the config's sqlite file.
+os.environ.setdefault("MLFLOW_TRACKING_URI", CFG["mlflow"]["tracking_uri"])
+MLFLOW_ARTIFACTS = CFG["mlflow"]["artifact_root"]
+
+MVSEC_RAW = CFG["mvsec"]["raw_dir"]
+MVSEC_TRAIN = CFG["mvsec"]["train"]
+MVSEC_TEST = CFG["mvsec"]["test"]
+MVSEC_PAIRS = "data/benchmarks/mvsec_rpe.csv"
+
+
+wildcard_constraints:
+    scene=r"[a-z_]+",
+    sequence=r"[a-z_]+[0-9]+",
+
+
+def scene_of(sequence):
+    return sequence.rstrip("0123456789")
+
+
+def mvsec_raw(sequence, kind):
+    """Where MVSEC keeps a recording's files, whether downloaded or synthesized."""
+    return f"{MVSEC_RAW}/{scene_of(sequence)}/{sequence}_{kind}.hdf5"
+
+
+def mvsec_calib_dir(scene):
+    return f"{MVSEC_RAW}/{scene}/{scene}_calib"
+
+
+def rectified(sequence):
+    return f"data/rectified/mvsec/{sequence}.h5"
+
+
+def params_json(*sections):
+    """The config slice a job uses, with the package version so that a new release reruns it."""
+    return json.dumps(
+        {"einexus_version": __version__, "seed": CFG["seed"], **{s: CFG[s] for s in sections}}, sort_keys=True
+    )

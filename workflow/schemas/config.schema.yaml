@@ -1,0 +1,114 @@
+$schema: "http://json-schema.org/draft-07/schema#"
+description: einexus configuration, after the chosen preset has been merged in
+type: object
+additionalProperties: false
+required: [preset, seed, mlflow, mvsec, synthetic, benchmark]
+definitions:
+  sequence_list:
+    type: array
+    minItems: 1
+    items: {type: string, pattern: "^(indoor_flying|outdoor_day|outdoor_night)[0-9]+$"}
+  crop:
+    type: object
+    additionalProperties: false
+    properties:
+      t_start: {type: number, minimum: 0}
+      t_end: {type: number, exclusiveMinimum: 0}
+      top: {type: integer, minimum: 0}
+      bottom: {type: integer, minimum: 0}
+      left: {type: integer, minimum: 0}
+      right: {type: integer, minimum: 0}
+      event_margin: {type: number, minimum: 0}
+properties:
+  preset: {type: string, enum: [smoke, quick, paper]}
+  seed: {type: integer, minimum: 0}
+  presets: {type: object}
+  mlflow:
+    type: object
+    additionalProperties: false
+    required: [tracking_uri, artifact_root]
+    properties:
+      tracking_uri: {type: string, minLength: 1}
+      artifact_root: {type: string, minLength: 1}
+  mvsec:
+    type: object
+    additionalProperties: false
+    required: [source, raw_dir, train, test, crop]
+    properties:
+      source: {type: string, enum: [synthetic, real]}
+      raw_dir: {type: string}
+      train: {$ref: "#/definitions/sequence_list"}
+      test: {$ref: "#/definitions/sequence_list"}
+      crop:
+        type: object
+        additionalProperties: {$ref: "#/definitions/crop"}
+  synthetic:
+    type: object
+    additionalProperties: false
+    required: [camera, duration_s, frame_rate, pose_rate, speed, rotation_dps, num_boxes, exposure, gamma,
+               frame_noise, simulator]
+    properties:
+      camera:
+        type: object
+        additionalProperties: false
+        required: [width, height, rectification_deg]
+        properties:
+          width: {type: integer, minimum: 32, maximum: 4096}
+          height: {type: integer, minimum: 24, maximum: 4096}
+          rectification_deg:
+            type: array
+            items: {type: number, minimum: -10, maximum: 10}
+            minItems: 3
+            maxItems: 3
+      duration_s: {type: number, minimum: 1.0, maximum: 600}
+      frame_rate: {type: number, minimum: 1, maximum: 1000}
+      pose_rate: {type: number, minimum: 1, maximum: 10000}
+      speed: {type: number, exclusiveMinimum: 0, maximum: 10}
+      rotation_dps: {type: number, minimum: 0, maximum: 720}
+      num_boxes: {type: integer, minimum: 0, maximum: 64}
+      exposure: {type: number, exclusiveMinimum: 0}
+      gamma: {type: number, minimum: 0.5, maximum: 4}
+      frame_noise: {type: number, minimum: 0}
+      simulator:
+        type: object
+        additionalProperties: false
+        properties:
+          contrast_pos: {type: number, minimum: 0.01, maximum: 2}
+          contrast_neg: {type: number, minimum: 0.01, maximum: 2}
+          contrast_mismatch: {type: number, minimum: 0, maximum: 0.5}
+          refractory_s: {type: number, minimum: 0, maximum: 0.1}
+          noise_rate_hz: {type: number, minimum: 0, maximum: 100}
+          max_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
+          step_quantile: {type: number, minimum: 0.5, maximum: 1}
+          min_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1}
+          max_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1}
+  benchmark:
+    type: object
+    additionalProperties: false
+    required: [mvsec, figure_pairs]
+    properties:
+      figure_pairs: {type: integer, minimum: 1, maximum: 16}
+      mvsec:
+        type: object
+        additionalProperties: false
+        required: [num_pairs, max_offset, candidate_stride, overlap_min, overlap_max, overlap_stride, event_dt_s,
+                   reliability, train_pairs, train_overlap_min]
+        properties:
+          num_pairs: {type: integer, minimum: 1}
+          max_offset: {type: integer, minimum: 2}
+          candidate_stride: {type: integer, minimum: 1}
+          overlap_min: {type: number, minimum: 0, maximum: 1}
+          overlap_max: {type: number, minimum: 0, maximum: 1}
+          overlap_stride: {type: integer, minimum: 1, maximum: 32}
+          event_dt_s: {type: number, exclusiveMinimum: 0, maximum: 10}
+          reliability:
+            type: object
+            additionalProperties: false
+            required: [max_rotation_deg, max_translation_deg, min_inlier_ratio, num_matches]
+            properties:
+              max_rotation_deg: {type: number, exclusiveMinimum: 0}
+              max_translation_deg: {type: number, exclusiveMinimum: 0}
+              min_inlier_ratio: {type: number, minimum: 0, maximum: 1}
+              num_matches: {type: integer, minimum: 8}
+          train_pairs: {type: integer, minimum: 0}
+          train_overlap_min: {type: number, minimum: 0, maximum: 1}
