@@ -1,4 +1,4 @@
-"""Atomic output: every file appears whole or not at all, so an interrupted job leaves no half-written file."""
+"""Atomic output: a file appears whole or not at all, so an interrupted job leaves no half-written file."""
 
 from __future__ import annotations
 

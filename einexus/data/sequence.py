@@ -39,7 +39,7 @@ def ms_to_idx(t: np.ndarray, t0: float) -> np.ndarray:
 
 
 class SequenceWriter:
-    """Builds a sequence file; events are appended in time-ordered chunks so no sequence need fit in memory."""
+    """Builds a sequence file; events arrive in time-ordered chunks, so no sequence need fit in memory."""
 
     def __init__(self, h5: h5py.File, K: np.ndarray, width: int, height: int, attrs: dict):
         self.h5 = h5
