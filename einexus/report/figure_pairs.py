@@ -14,20 +14,29 @@ import pandas as pd  # noqa: E402
 
 from einexus.benchmark import POSE_COLUMNS  # noqa: E402
 from einexus.data.sequence import Sequence  # noqa: E402
+from einexus.events import voxel_grid  # noqa: E402
 from einexus.geometry import grid_pixels, warp_with_depth  # noqa: E402
 from einexus.io import atomic_path  # noqa: E402
 
 
 def event_image(seq: Sequence, t_end: float, dt: float) -> np.ndarray:
-    """RGB picture of a window: positive events red, negative blue, on white."""
+    """RGB picture of a window: positive events red, negative blue, on white. Events are splatted
+    bilinearly, as the voxel grid does, so rectification leaves no rings of empty pixels."""
     ev = seq.events_between(t_end - dt, t_end)
     img = np.ones((seq.height, seq.width, 3), dtype=np.float32)
-    xi = np.rint(ev.x).astype(int)
-    yi = np.rint(ev.y).astype(int)
     for polarity, channels in ((1, (1, 2)), (-1, (0, 1))):
         m = ev.p == polarity
-        counts = np.bincount(yi[m] * seq.width + xi[m], minlength=seq.width * seq.height)
-        strength = np.clip(counts.reshape(seq.height, seq.width) / 3.0, 0, 1)
+        counts = voxel_grid(
+            ev.x[m],
+            ev.y[m],
+            ev.t[m],
+            np.ones(int(m.sum()), np.int8),
+            1,
+            seq.height,
+            seq.width,
+            normalize=False,
+        )[0]
+        strength = np.clip(counts / 3.0, 0, 1)
         for c in channels:
             img[..., c] -= strength * 0.9
     return np.clip(img, 0, 1)

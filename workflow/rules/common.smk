@@ -1,6 +1,7 @@
 # Shared wiring: the validated configuration, paths, and the JSON parameter slices handed to each job.
 import json
 import os
+import sys
 from pathlib import Path
 
 from einexus import __version__
@@ -15,6 +16,8 @@ except ConfigError as err:
 # Jobs inherit this; a tracking server exported by the user wins over the config's sqlite file.
 os.environ.setdefault("MLFLOW_TRACKING_URI", CFG["mlflow"]["tracking_uri"])
 MLFLOW_ARTIFACTS = CFG["mlflow"]["artifact_root"]
+# Jobs run the package with Snakemake's own interpreter, so an unactivated venv works too.
+EINEXUS = f"{sys.executable} -m einexus"
 
 MVSEC_RAW = CFG["mvsec"]["raw_dir"]
 MVSEC_TRAIN = CFG["mvsec"]["train"]
