@@ -16,7 +16,7 @@ include: "workflow/rules/benchmark.smk"
 onstart:
     # The MLflow store and its experiments are created here, once, in the main process: parallel jobs
     # would race in the schema migration of a fresh sqlite database.
-    shell("mkdir -p logs && {EINEXUS} mlflow-init --artifact-root {MLFLOW_ARTIFACTS} > logs/mlflow_init.log 2>&1")
+    shell("mkdir -p logs && einexus mlflow-init --artifact-root {MLFLOW_ARTIFACTS} > logs/mlflow_init.log 2>&1")
 
 
 rule all:

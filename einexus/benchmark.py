@@ -20,6 +20,7 @@ from einexus.evaluate.metrics import estimate_relative_pose, pose_error_deg
 from einexus.geometry import grid_pixels, overlap_score, relative_pose, warp_with_depth
 from einexus.io import atomic_path
 
+MIN_BASELINE_M = 1e-6
 POSE_COLUMNS = [f"T_0to1_{r}{c}" for r in range(4) for c in range(4)]
 
 
@@ -105,8 +106,10 @@ def reliability_check(views: SequenceViews, i: int, j: int, rel: Reliability, rn
         return False, np.inf, np.inf, 0.0
     err_r, err_t, _ = pose_error_deg(est.R, est.t, T)
     ratio = est.num_inliers / len(idx)
-    ok = err_r < rel.max_rotation_deg and err_t < rel.max_translation_deg and ratio > rel.min_inlier_ratio
-    return ok, err_r, err_t, ratio
+    # without a baseline the translation direction is undefined, and its error (scored 0) checks nothing
+    has_baseline = bool(np.linalg.norm(T[:3, 3]) > MIN_BASELINE_M)
+    ok = has_baseline and err_r < rel.max_rotation_deg and err_t < rel.max_translation_deg
+    return ok and ratio > rel.min_inlier_ratio, err_r, err_t, ratio
 
 
 def _row(views: SequenceViews, i: int, j: int, overlap: float) -> dict:

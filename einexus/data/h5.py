@@ -54,9 +54,11 @@ def read(ds: h5py.Dataset, selection: slice | tuple = slice(None)) -> np.ndarray
         ) from None
 
 
-def check_sorted(values: np.ndarray, path: str, key: str) -> None:
-    """Timestamps must be finite and non-decreasing."""
+def check_sorted(values: np.ndarray, path: str, key: str, strict: bool = False) -> None:
+    """Timestamps must be finite and non-decreasing; ``strict``: increasing, as interpolation needs."""
     if values.size and not np.all(np.isfinite(values)):
         raise DataError(path, f"dataset '{key}' has non-finite timestamps")
-    if values.size > 1 and np.any(np.diff(values) < 0):
-        raise DataError(path, f"dataset '{key}' timestamps are not sorted")
+    steps = np.diff(values)
+    if values.size > 1 and np.any(steps <= 0 if strict else steps < 0):
+        order = "strictly increasing" if strict else "sorted"
+        raise DataError(path, f"dataset '{key}' timestamps are not {order}")

@@ -88,7 +88,7 @@ def rectify_mvsec(
             (gt_path, mvsec.DEPTH_TS, depth_t, depth.shape[0]),
             (gt_path, mvsec.POSE_TS, pose_t, len(poses)),
         ):
-            check_sorted(values, str(path), key)
+            check_sorted(values, str(path), key, strict=key == mvsec.POSE_TS)
             if len(values) != n:
                 raise DataError(path, f"'{key}' has {len(values)} entries for {n} samples")
         bad = [i for i, T in enumerate(poses) if not is_rotation(T[:3, :3])]

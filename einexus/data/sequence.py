@@ -115,7 +115,7 @@ class Sequence:
             require(f, "poses/T_w_c", ndim=3, kind="f", trailing=(4, 4))
             times = {k: read(require(f, f"{k}/t", ndim=1, kind="f")) for k in ("images", "depth", "poses")}
             for k, values in times.items():
-                check_sorted(values, str(path), f"{k}/t")
+                check_sorted(values, str(path), f"{k}/t", strict=k == "poses")
             poses = read(f["poses/T_w_c"])
             if len(poses) != len(times["poses"]) or len(poses) < 2:
                 raise DataError(path, "poses/T_w_c and poses/t disagree in length or hold fewer than 2 poses")

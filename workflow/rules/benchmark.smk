@@ -16,7 +16,7 @@ rule mvsec_benchmark:
     benchmark:
         "logs/bench/mvsec_benchmark.tsv"
     shell:
-        "{EINEXUS} benchmark --params {params.cfg:q} --test {input.test} --train {input.train}"
+        "einexus benchmark --params {params.cfg:q} --test {input.test} --train {input.train}"
         " --out {output.pairs} --train-out {output.train_pairs} --run-id {output.run_id} &> {log}"
 
 
@@ -33,5 +33,5 @@ rule figure_benchmark_pairs:
     benchmark:
         "logs/bench/figure_benchmark_pairs.tsv"
     shell:
-        "{EINEXUS} figure-pairs --params {params.cfg:q} --pairs {input.pairs} --sequences {input.sequences}"
+        "einexus figure-pairs --params {params.cfg:q} --pairs {input.pairs} --sequences {input.sequences}"
         " --out {output} &> {log}"

@@ -1,6 +1,7 @@
 # Shared wiring: the validated configuration, paths, and the JSON parameter slices handed to each job.
 import json
 import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -16,8 +17,8 @@ except ConfigError as err:
 # Jobs inherit this; a tracking server exported by the user wins over the config's sqlite file.
 os.environ.setdefault("MLFLOW_TRACKING_URI", CFG["mlflow"]["tracking_uri"])
 MLFLOW_ARTIFACTS = CFG["mlflow"]["artifact_root"]
-# Jobs run the package with Snakemake's own interpreter, so an unactivated venv works too.
-EINEXUS = f"{sys.executable} -m einexus"
+# Jobs find the `einexus` command beside Snakemake's own interpreter, so an unactivated venv works too.
+shell.prefix(f"set -euo pipefail; export PATH={shlex.quote(str(Path(sys.executable).parent))}:$PATH; ")
 
 MVSEC_RAW = CFG["mvsec"]["raw_dir"]
 MVSEC_TRAIN = CFG["mvsec"]["train"]

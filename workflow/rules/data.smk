@@ -16,7 +16,7 @@ if CFG["mvsec"]["source"] == "synthetic":
         benchmark:
             "logs/bench/synthesize_mvsec_calibration/{scene}.tsv"
         shell:
-            "{EINEXUS} synth-calibration --params {params.cfg:q} --scene {wildcards.scene}"
+            "einexus synth-calibration --params {params.cfg:q} --scene {wildcards.scene}"
             " --out-dir {params.out_dir} --run-id {output.run_id} &> {log}"
 
     rule synthesize_mvsec_sequence:
@@ -37,7 +37,7 @@ if CFG["mvsec"]["source"] == "synthetic":
         benchmark:
             "logs/bench/synthesize_mvsec_sequence/{scene}_{sequence}.tsv"
         shell:
-            "{EINEXUS} --threads {threads} synth-sequence --params {params.cfg:q} --sequence {wildcards.sequence}"
+            "einexus --threads {threads} synth-sequence --params {params.cfg:q} --sequence {wildcards.sequence}"
             " --calib-dir {params.calib_dir} --data {output.data} --gt {output.gt} --run-id {output.run_id}"
             " &> {log}"
 
@@ -58,5 +58,5 @@ rule rectify_mvsec:
     benchmark:
         "logs/bench/rectify_mvsec/{sequence}.tsv"
     shell:
-        "{EINEXUS} rectify --params {params.cfg:q} --sequence {wildcards.sequence} --data {input.data}"
+        "einexus rectify --params {params.cfg:q} --sequence {wildcards.sequence} --data {input.data}"
         " --gt {input.gt} --calib-dir {params.calib_dir} --out {output.seq} --run-id {output.run_id} &> {log}"
