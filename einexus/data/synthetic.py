@@ -121,3 +121,10 @@ def synthesize_sequence(spec: SequenceSpec, calib: mvsec.Calibration, data_path:
         "max_step_fraction": stats.max_step_fraction_seen,
         "noise_events": stats.num_noise_events,
     }
+
+
+def middle_frame(data_path: Path) -> np.ndarray:
+    """The raw frame halfway through a recording, as a preview of what was rendered."""
+    with h5py.File(data_path, "r") as f:
+        images = f[mvsec.IMAGES]
+        return images[len(images) // 2]

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import tempfile
 import zlib
 from pathlib import Path
+
+import cv2
 
 from einexus.data import mvsec
 from einexus.data.rectify import Crop, rectify_mvsec
 from einexus.data.simulator import SimulatorParams
-from einexus.data.synthetic import CameraSpec, SequenceSpec, synthesize_sequence, synthetic_calibration
+from einexus.data.synthetic import (
+    CameraSpec,
+    SequenceSpec,
+    middle_frame,
+    synthesize_sequence,
+    synthetic_calibration,
+)
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 
@@ -36,8 +45,10 @@ def synthesize_calibration_step(params: dict, scene: str, out_dir: Path, run_id:
         run_id,
     ) as run:
         calib = synthetic_calibration(_camera_spec(params["synthetic"]))
-        mvsec.write_calibration(mvsec.CalibrationFiles.in_dir(out_dir, scene), calib)
+        files = mvsec.CalibrationFiles.in_dir(out_dir, scene)
+        mvsec.write_calibration(files, calib)
         run.log_metrics({"fx": calib.camera.K[0, 0], "rect_fx": calib.P[0, 0]})
+        run.log_artifact(files.camchain)
 
 
 def synthesize_sequence_step(
@@ -67,6 +78,10 @@ def synthesize_sequence_step(
         calib = mvsec.read_calibration(mvsec.CalibrationFiles.in_dir(calib_dir, scene))
         stats = synthesize_sequence(spec, calib, data, gt)
         run.log_metrics(stats)
+        with tempfile.TemporaryDirectory() as tmp:
+            preview = Path(tmp) / f"{sequence}_middle_frame.png"
+            cv2.imwrite(str(preview), middle_frame(data))
+            run.log_artifact(preview)
 
 
 def rectify_step(
