@@ -91,7 +91,9 @@ def score(views: SequenceViews, pairs: list[tuple[int, int]], stride: int, desc:
     )
 
 
-def reliability_check(views: SequenceViews, i: int, j: int, rel: Reliability, rng: np.random.Generator):
+def reliability_check(
+    views: SequenceViews, i: int, j: int, rel: Reliability, rng: np.random.Generator
+) -> tuple[bool, float, float, float]:
     """RANSAC on ground-truth matches: (passes, rotation error, translation error, inlier ratio)."""
     T = views.T_0to1(i, j)
     h, w = views.depth.shape[1:]

@@ -41,7 +41,7 @@ class Renderer:
 
 def to_frame(
     irradiance: np.ndarray, exposure: float, gamma: float, noise_std: float, rng: np.random.Generator
-):
+) -> np.ndarray:
     """An 8-bit APS frame: exposure, gamma and read noise, like a DAVIS frame."""
     value = np.clip(irradiance * exposure, 0.0, 1.0) ** (1.0 / gamma) * 255.0
     value = value + rng.normal(0.0, noise_std, value.shape)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from einexus import __version__
 from einexus.config import resolve
+from einexus.data.mvsec import scene_of
 from einexus.errors import ConfigError
 
 try:
@@ -29,10 +30,6 @@ MVSEC_PAIRS = "data/benchmarks/mvsec_rpe.csv"
 wildcard_constraints:
     scene=r"[a-z_]+",
     sequence=r"[a-z_]+[0-9]+",
-
-
-def scene_of(sequence):
-    return sequence.rstrip("0123456789")
 
 
 def mvsec_raw(sequence, kind):
