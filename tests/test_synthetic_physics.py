@@ -141,3 +141,21 @@ def test_straight_edge_is_straight_after_rectification():
     xr, yr, keep = rectify_events(columns.astype(float), np.floor(raw_rows), calib, cam.width, cam.height)
     assert keep.all()
     assert _line_residual(xr, yr) < 0.8
+
+
+@pytest.mark.parametrize("kind", ["indoor", "outdoor"])
+def test_flights_move_like_indoor_flying_and_stay_clear_of_boxes(kind):
+    """Peak speeds of about 0.2-1 m/s and tens of degrees per second, never inside a box or a wall."""
+    for seed in range(3):
+        scene = random_scene(np.random.default_rng([seed, 1]), kind, 10)
+        flight = random_flight(np.random.default_rng([seed, 2]), scene.safe_lo, scene.safe_hi, 0.6, 30.0)
+        dt = 0.01
+        T = flight.pose(np.arange(0.0, 10.0, dt))
+        speed = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) / dt
+        step = np.einsum("nji,njk->nik", T[:-1, :3, :3], T[1:, :3, :3])
+        rate = np.degrees(np.arccos(np.clip((np.trace(step, axis1=1, axis2=2) - 1) / 2, -1, 1))) / dt
+        assert 0.2 < speed.max() < 1.0 and 10.0 < rate.max() < 60.0
+        position = T[:, :3, 3]
+        assert np.all((position > scene.lo[0]) & (position < scene.hi[0]))
+        for lo, hi in zip(scene.lo[1:], scene.hi[1:], strict=True):
+            assert not np.any(np.all((position > lo - 0.2) & (position < hi + 0.2), axis=1))
