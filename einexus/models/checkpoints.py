@@ -1,0 +1,194 @@
+"""Common interface of the image extractors E_I, parameter counting, and strict checkpoint loading.
+
+Every image extractor (``SuperPoint`` in ``superpoint.py``, ``SiLK`` in ``silk.py``) is an
+``ImageExtractor``: ``forward(image)`` takes a ``[B, 1, H, W]`` grey image in ``[0, 1]`` and returns a
+dict with the keys of ``OUTPUT_KEYS``:
+
+- ``features``: backbone feature map (what feature distillation compares),
+- ``scores``: full-resolution score map ``[B, 1, H, W]`` in ``[0, 1]``,
+- ``descriptors``: dense descriptor map, L2-normalised along channels,
+- ``score_logits``: the detector head's pre-activation output (what score distillation compares).
+
+Class attributes ``name``, ``descriptor_dim`` and ``stride`` (descriptor-map downsampling factor) describe
+the extractor; the instance attribute ``weights_source`` says where its weights came from
+(``"random-init"`` until a loader fills it in).
+
+Loading boundary: the loaders take a local file path or an in-memory state dict and nothing else. Fetching
+a release by URL and checking its sha256 belongs to a separate download module, which hands the verified
+local path to ``load_superpoint`` / ``load_silk``. Loading is always strict: every key of the model must be
+present with the right shape and no key may be left over; any mismatch is one ``DataError`` line naming the
+file and the first offending key.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import re
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+from einexus.errors import DataError, EinexusError
+
+OUTPUT_KEYS = ("features", "scores", "descriptors", "score_logits")
+
+CheckpointSource = str | os.PathLike | Mapping[str, Tensor]
+
+STATE_DICT_LABEL = "<state dict>"
+
+
+class ImageExtractor(nn.Module):
+    """Base class of the image extractors E_I; subclasses set the class attributes and ``forward``."""
+
+    name: str = "image-extractor"
+    descriptor_dim: int = 0
+    stride: int = 1
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.weights_source = "random-init"
+
+    def check_image(self, image: Tensor, min_size: int = 1) -> None:
+        """One-line EinexusError unless ``image`` is a float ``[B, 1, H, W]`` tensor with H, W >= min_size."""
+        if not isinstance(image, Tensor) or image.dim() != 4 or image.shape[1] != 1:
+            shape = list(image.shape) if isinstance(image, Tensor) else type(image).__name__
+            raise EinexusError(f"{self.name}: expected a grey image tensor [B, 1, H, W], got {shape}")
+        if not image.is_floating_point():
+            raise EinexusError(f"{self.name}: expected a float image in [0, 1], got dtype {image.dtype}")
+        if min(image.shape[-2:]) < min_size:
+            raise EinexusError(
+                f"{self.name}: image {image.shape[-2]}x{image.shape[-1]} is smaller than the minimum "
+                f"{min_size}x{min_size}"
+            )
+
+    def forward(self, image: Tensor) -> dict[str, Tensor]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:
+    """Number of scalar parameters of ``model`` (buffers such as BatchNorm running statistics excluded)."""
+    return sum(p.numel() for p in model.parameters() if p.requires_grad or not trainable_only)
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {text[0] if text else ''}".rstrip(": ")
+
+
+def read_checkpoint(source: CheckpointSource, *, trusted: bool = False) -> tuple[object, str]:
+    """Load a checkpoint file (or pass a state dict through); return ``(object, label)`` for messages.
+
+    Files are read with ``torch.load(weights_only=True)``, which unpickles tensors and plain containers only.
+    A file that needs arbitrary unpickling (e.g. a Lightning checkpoint whose hyper-parameters are custom
+    objects) is refused unless ``trusted=True``; only pass that for a file whose checksum has been verified.
+    """
+    if isinstance(source, Mapping):
+        return source, STATE_DICT_LABEL
+    if not isinstance(source, (str, os.PathLike)):
+        raise EinexusError(f"checkpoint must be a file path or a state dict, got {type(source).__name__}")
+    path = Path(source)
+    if not path.is_file():
+        raise DataError(path, "checkpoint file not found")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True), str(path)
+    except pickle.UnpicklingError as error:
+        # torch wraps every failure of the restricted unpickler; only a disallowed class is a trust question
+        found = re.search(r"GLOBAL (\S+) was not an allowed global", str(error))
+        if found is None:
+            detail = str(error).split("WeightsUnpickler error:", 1)[-1].strip().splitlines()
+            reason = detail[0].strip() if detail else type(error).__name__
+            raise DataError(path, f"not a readable PyTorch checkpoint ({reason})") from error
+        if not trusted:
+            raise DataError(
+                path,
+                f"checkpoint pickles {found.group(1)}, beyond tensors and plain containers; load it with "
+                "trusted=True only if it comes from a checksum-verified source",
+            ) from error
+    except Exception as error:  # corrupt zip, truncated file, not a torch file at all
+        raise DataError(path, f"not a readable PyTorch checkpoint ({_first_line(error)})") from error
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False), str(path)
+    except Exception as error:
+        raise DataError(path, f"not a readable PyTorch checkpoint ({_first_line(error)})") from error
+
+
+def unwrap_state_dict(obj: object, label: str) -> dict[str, Tensor]:
+    """The flat ``{key: tensor}`` mapping in ``obj``: itself, or its ``"state_dict"`` entry (Lightning)."""
+    if isinstance(obj, Mapping) and "state_dict" in obj and isinstance(obj["state_dict"], Mapping):
+        obj = obj["state_dict"]
+    if not isinstance(obj, Mapping) or not obj:
+        raise DataError(label, f"no state dict found (got {type(obj).__name__})")
+    for key, value in obj.items():
+        if not isinstance(key, str):
+            raise DataError(label, f"state dict key {key!r} is not a string")
+        if not isinstance(value, Tensor):
+            raise DataError(
+                label, f"key '{key}' is a {type(value).__name__}, not a tensor; no state dict found"
+            )
+    return dict(obj)
+
+
+def strip_common_prefix(state_dict: dict[str, Tensor], prefix: str) -> dict[str, Tensor]:
+    """Remove ``prefix`` from every key when *all* keys carry it (e.g. ``module.`` from DataParallel)."""
+    if state_dict and all(key.startswith(prefix) for key in state_dict):
+        return {key[len(prefix) :]: value for key, value in state_dict.items()}
+    return state_dict
+
+
+def load_strict(
+    model: nn.Module,
+    state_dict: Mapping[str, Tensor],
+    label: str,
+    layout: str,
+    source_name: Callable[[str], str] = lambda key: key,
+) -> None:
+    """``model.load_state_dict(strict=True)`` with a one-line DataError naming the first bad key.
+
+    ``state_dict`` is already renamed to the model's own key names; ``source_name`` maps a renamed key back to
+    its name in the source layout (and leaves other keys alone) so that messages spell keys as the checkpoint
+    does.
+    """
+    expected = model.state_dict()
+    missing = [key for key in expected if key not in state_dict]
+    unexpected = [key for key in state_dict if key not in expected]
+    problems = []
+    if unexpected:
+        more = f" (+{len(unexpected) - 1} more)" if len(unexpected) > 1 else ""
+        problems.append(f"unexpected key '{source_name(unexpected[0])}'{more}")
+    if missing:
+        more = f" (+{len(missing) - 1} more)" if len(missing) > 1 else ""
+        problems.append(f"missing key '{source_name(missing[0])}'{more}")
+    if problems:
+        raise DataError(label, f"does not match {layout} layout: " + ", ".join(problems))
+    for key, target in expected.items():
+        value = state_dict[key]
+        if tuple(value.shape) != tuple(target.shape):
+            raise DataError(
+                label,
+                f"key '{source_name(key)}' has shape {list(value.shape)}, {layout} layout expects "
+                f"{list(target.shape)}",
+            )
+    model.load_state_dict(state_dict, strict=True)
+
+
+def source_label(source: CheckpointSource, layout: str, official: bool) -> str:
+    """Default ``weights_source``: ``official:<file>`` / ``file:<file>`` for a path, ``state-dict:<layout>``.
+
+    "official" means the file has an official release's key layout; it is not a provenance check (the
+    download module verifies checksums).
+    """
+    if isinstance(source, Mapping):
+        return f"state-dict:{layout}"
+    return f"{'official' if official else 'file'}:{Path(source).name}"
+
+
+def finish_loading(model: ImageExtractor, weights_source: str, freeze: bool) -> ImageExtractor:
+    """Record the weights' origin; a frozen teacher is put in eval mode with gradients off."""
+    model.weights_source = weights_source
+    if freeze:
+        model.eval()
+        model.requires_grad_(False)
+    return model
