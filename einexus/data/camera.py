@@ -34,12 +34,6 @@ class FisheyeCamera:
         xy = self.undistort_to_normalized(self.pixel_grid())
         return np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
 
-    def project(self, points_cam: np.ndarray) -> np.ndarray:
-        """Camera-frame 3-D points (N, 3) with z > 0 -> raw distorted pixels (N, 2)."""
-        pts = np.ascontiguousarray(points_cam, dtype=np.float64).reshape(-1, 1, 3)
-        px, _ = cv2.fisheye.projectPoints(pts, np.zeros(3), np.zeros(3), self.K, self.D)
-        return px.reshape(-1, 2)
-
 
 @dataclass(frozen=True)
 class PinholeCamera:
