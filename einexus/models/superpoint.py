@@ -51,6 +51,7 @@ from einexus.models.checkpoints import (
     strip_common_prefix,
     unwrap_state_dict,
 )
+from einexus.models.scores import logits_to_scores
 
 CELL = 8
 ENCODER_CHANNELS = (("conv1a", 1, 64), ("conv1b", 64, 64), ("conv2a", 64, 64), ("conv2b", 64, 64))
@@ -96,8 +97,7 @@ class SuperPoint(ImageExtractor):
             image = F.pad(image, (0, pad_w, 0, pad_h), mode=self.pad_mode)
         features = self.encode(image)
         logits = self.convPb(F.relu(self.convPa(features)))
-        cell_probabilities = F.softmax(logits, dim=1)[:, : CELL * CELL]
-        scores = F.pixel_shuffle(cell_probabilities, CELL)[..., :height, :width]
+        scores = logits_to_scores(logits, CELL, height, width)
         descriptors = F.normalize(self.convDb(F.relu(self.convDa(features))), p=2, dim=1)
         return {"features": features, "scores": scores, "descriptors": descriptors, "score_logits": logits}
 

@@ -1,0 +1,170 @@
+"""The event extractor E_E (student of Local Feature Distillation): a VGG-style net on event voxel grids.
+
+Architecture, as the authors' ``VGGExtractor`` / ``VGGExtractorNP`` (EI-Nexus ``core/modules/net``):
+
+- backbone: 4 stages of *two* VGG blocks, each block Conv3x3 (``padding=1``) -> ReLU -> BatchNorm, with
+  64, 64, 128, ``feat_channels`` (128) channels; for a stride-8 teacher (SuperPoint-like) a 2x2 max-pool
+  follows each of the first three stages (generally ``log2(stride)`` pools after the first stages), for a
+  stride-1 teacher (SiLK-like) there is no pooling and every map keeps the input resolution;
+- detector head: block Conv3x3 (128 -> 256) -> ReLU -> BN, then Conv1x1 (256 -> ``score_channels``) -> BN;
+  ``score_channels`` is ``stride**2 + 1`` (cell positions + dustbin, 65 for SuperPoint) when ``stride > 1``
+  and 1 (one logit per pixel) when ``stride == 1``;
+- descriptor head: block Conv3x3 (128 -> ``descriptor_dim``) -> ReLU -> BN, then Conv1x1 (``descriptor_dim``
+  -> ``descriptor_dim``) -> BN; the output is L2-normalised along channels.
+
+Parameter counts with a 16-bin voxel grid: 1,312,707 for the SuperPoint student (paper: 1.31 M) and
+1,098,755 for the SiLK student (paper: 1.10 M); BatchNorm running statistics are buffers, not counted.
+
+Outputs: the same dict keys as the teacher (``checkpoints.OUTPUT_KEYS``) with the same shapes, so that the
+distillation losses can compare them one to one. ``scores`` come from ``score_logits`` by the teacher kind's
+rule (``logits_to_scores``): softmax over the ``stride**2 + 1`` channels, dustbin dropped, cells rearranged
+into pixels (pixel shuffle) for ``stride > 1``; sigmoid for ``stride == 1``.
+
+Sizes not divisible by ``stride``: the event tensor is zero-padded at the bottom and right (zero = "no event
+there", so padding adds no fake events), as SuperPoint pads its image; the cell maps keep
+``ceil(H/stride) x ceil(W/stride)`` cells and ``scores`` are cropped back to ``H x W``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from einexus.errors import EinexusError
+from einexus.models.checkpoints import ImageExtractor
+from einexus.models.scores import logits_to_scores
+
+STAGE_CHANNELS = (64, 64, 128)  # the fourth stage has ``feat_channels`` channels
+FEATURE_CHANNELS = 128
+DETECTOR_CHANNELS = 256
+SUPPORTED_STRIDES = (1, 2, 4, 8)  # one 2x2 max-pool per factor 2, after the first stages (at most 3)
+
+
+def score_channels_for(stride: int) -> int:
+    """Detector output channels: one per cell pixel plus a dustbin for ``stride > 1``, else one logit."""
+    return stride * stride + 1 if stride > 1 else 1
+
+
+def _vgg_block(c_in: int, c_out: int, kernel_size: int = 3) -> nn.Sequential:
+    """Conv -> ReLU -> BatchNorm (BN after ReLU, as the authors' ``vgg_block``); padding keeps the size."""
+    conv = nn.Conv2d(c_in, c_out, kernel_size=kernel_size, padding=kernel_size // 2)
+    return nn.Sequential(conv, nn.ReLU(), nn.BatchNorm2d(c_out))
+
+
+class EventHead(nn.Module):
+    """Conv3x3-ReLU-BN (``block1``) then Conv1x1-BN (``block2``): no ReLU on the last layer (logits)."""
+
+    def __init__(self, in_channels: int, mid_channels: int, out_channels: int) -> None:
+        super().__init__()
+        self.block1 = _vgg_block(in_channels, mid_channels)
+        self.block2 = nn.Sequential(
+            nn.Conv2d(mid_channels, out_channels, kernel_size=1), nn.BatchNorm2d(out_channels)
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.block2(self.block1(x))
+
+
+class EventExtractor(nn.Module):
+    """Student E_E: event tensor ``[B, in_channels, H, W]`` -> the teacher's output dict (module docstring).
+
+    Build it with ``EventExtractor.for_teacher(teacher, in_channels)`` so that stride, descriptor size and
+    detector output match the frozen image extractor it is distilled from.
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        stride: int = 8,
+        descriptor_dim: int = 256,
+        feat_channels: int = FEATURE_CHANNELS,
+        detector_channels: int = DETECTOR_CHANNELS,
+        name: str = "event-extractor",
+    ) -> None:
+        super().__init__()
+        for label, value in (
+            ("in_channels", in_channels),
+            ("descriptor_dim", descriptor_dim),
+            ("feat_channels", feat_channels),
+            ("detector_channels", detector_channels),
+        ):
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise EinexusError(f"{name}: {label} must be a positive integer, got {value!r}")
+        if stride not in SUPPORTED_STRIDES:
+            raise EinexusError(
+                f"{name}: teacher stride {stride!r} is not supported (one of "
+                f"{', '.join(map(str, SUPPORTED_STRIDES))})"
+            )
+        self.name = name
+        self.in_channels = in_channels
+        self.stride = stride
+        self.descriptor_dim = descriptor_dim
+        self.feat_channels = feat_channels
+        self.score_channels = score_channels_for(stride)
+        self.num_pools = int(math.log2(stride))
+
+        channels = (*STAGE_CHANNELS, feat_channels)
+        stages = []
+        for c_in, c_out in zip((in_channels, *channels[:-1]), channels, strict=True):
+            stages.append(nn.Sequential(_vgg_block(c_in, c_out), _vgg_block(c_out, c_out)))
+        self.stages = nn.ModuleList(stages)
+        self.detector_head = EventHead(feat_channels, detector_channels, self.score_channels)
+        self.descriptor_head = EventHead(feat_channels, descriptor_dim, descriptor_dim)
+
+    @classmethod
+    def for_teacher(
+        cls, teacher: ImageExtractor, in_channels: int, feat_channels: int | None = None
+    ) -> EventExtractor:
+        """A student whose outputs have the teacher's keys and shapes (stride, descriptor and score sizes).
+
+        ``feat_channels`` (the backbone width compared by feature distillation) defaults to the teacher's
+        ``feature_channels`` attribute if it has one, else 128 (SuperPoint conv4b and SiLK both give 128).
+        """
+        if feat_channels is None:
+            feat_channels = getattr(teacher, "feature_channels", FEATURE_CHANNELS)
+        return cls(
+            in_channels=in_channels,
+            stride=teacher.stride,
+            descriptor_dim=teacher.descriptor_dim,
+            feat_channels=feat_channels,
+            name=f"event-{teacher.name}",
+        )
+
+    def check_events(self, events: Tensor) -> None:
+        """One-line EinexusError unless ``events`` is a float ``[B, in_channels, H, W]`` tensor."""
+        if not isinstance(events, Tensor) or events.dim() != 4 or events.shape[1] != self.in_channels:
+            shape = list(events.shape) if isinstance(events, Tensor) else type(events).__name__
+            raise EinexusError(
+                f"{self.name}: expected an event tensor [B, {self.in_channels}, H, W], got {shape}"
+            )
+        if not events.is_floating_point():
+            raise EinexusError(f"{self.name}: expected a float event tensor, got dtype {events.dtype}")
+        if min(events.shape[-2:]) < 1:
+            raise EinexusError(f"{self.name}: empty event tensor {list(events.shape)}")
+
+    def encode(self, events: Tensor) -> Tensor:
+        """Backbone on a tensor whose H, W are multiples of ``stride``: ``[B, feat, H/stride, W/stride]``."""
+        x = events
+        for index, stage in enumerate(self.stages):
+            x = stage(x)
+            if index < self.num_pools:
+                x = F.max_pool2d(x, kernel_size=2, stride=2)
+        return x
+
+    def forward(self, events: Tensor) -> dict[str, Tensor]:
+        self.check_events(events)
+        height, width = events.shape[-2:]
+        pad_h, pad_w = (-height) % self.stride, (-width) % self.stride
+        if pad_h or pad_w:
+            events = F.pad(events, (0, pad_w, 0, pad_h))  # zeros: no events in the padding
+        features = self.encode(events)
+        logits = self.detector_head(features)
+        descriptors = F.normalize(self.descriptor_head(features), p=2, dim=1)
+        return {
+            "features": features,
+            "scores": logits_to_scores(logits, self.stride, height, width),
+            "descriptors": descriptors,
+            "score_logits": logits,
+        }

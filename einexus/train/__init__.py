@@ -1,0 +1,1 @@
+"""Training: checkpointing that lets an interrupted run resume exactly."""
