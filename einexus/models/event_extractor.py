@@ -33,6 +33,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from einexus.errors import EinexusError
+from einexus.models.blocks import ConvHead, conv_relu_bn, pad_to_multiple
 from einexus.models.checkpoints import ImageExtractor
 from einexus.models.scores import logits_to_scores
 
@@ -45,26 +46,6 @@ SUPPORTED_STRIDES = (1, 2, 4, 8)  # one 2x2 max-pool per factor 2, after the fir
 def score_channels_for(stride: int) -> int:
     """Detector output channels: one per cell pixel plus a dustbin for ``stride > 1``, else one logit."""
     return stride * stride + 1 if stride > 1 else 1
-
-
-def _vgg_block(c_in: int, c_out: int, kernel_size: int = 3) -> nn.Sequential:
-    """Conv -> ReLU -> BatchNorm (BN after ReLU, as the authors' ``vgg_block``); padding keeps the size."""
-    conv = nn.Conv2d(c_in, c_out, kernel_size=kernel_size, padding=kernel_size // 2)
-    return nn.Sequential(conv, nn.ReLU(), nn.BatchNorm2d(c_out))
-
-
-class EventHead(nn.Module):
-    """Conv3x3-ReLU-BN (``block1``) then Conv1x1-BN (``block2``): no ReLU on the last layer (logits)."""
-
-    def __init__(self, in_channels: int, mid_channels: int, out_channels: int) -> None:
-        super().__init__()
-        self.block1 = _vgg_block(in_channels, mid_channels)
-        self.block2 = nn.Sequential(
-            nn.Conv2d(mid_channels, out_channels, kernel_size=1), nn.BatchNorm2d(out_channels)
-        )
-
-    def forward(self, x: Tensor) -> Tensor:
-        return self.block2(self.block1(x))
 
 
 class EventExtractor(nn.Module):
@@ -108,10 +89,10 @@ class EventExtractor(nn.Module):
         channels = (*STAGE_CHANNELS, feat_channels)
         stages = []
         for c_in, c_out in zip((in_channels, *channels[:-1]), channels, strict=True):
-            stages.append(nn.Sequential(_vgg_block(c_in, c_out), _vgg_block(c_out, c_out)))
+            stages.append(nn.Sequential(conv_relu_bn(c_in, c_out, 1), conv_relu_bn(c_out, c_out, 1)))
         self.stages = nn.ModuleList(stages)
-        self.detector_head = EventHead(feat_channels, detector_channels, self.score_channels)
-        self.descriptor_head = EventHead(feat_channels, descriptor_dim, descriptor_dim)
+        self.detector_head = ConvHead(feat_channels, detector_channels, self.score_channels, padding=1)
+        self.descriptor_head = ConvHead(feat_channels, descriptor_dim, descriptor_dim, padding=1)
 
     @classmethod
     def for_teacher(
@@ -156,9 +137,7 @@ class EventExtractor(nn.Module):
     def forward(self, events: Tensor) -> dict[str, Tensor]:
         self.check_events(events)
         height, width = events.shape[-2:]
-        pad_h, pad_w = (-height) % self.stride, (-width) % self.stride
-        if pad_h or pad_w:
-            events = F.pad(events, (0, pad_w, 0, pad_h))  # zeros: no events in the padding
+        events = pad_to_multiple(events, self.stride)  # zeros: no events in the padding
         features = self.encode(events)
         logits = self.detector_head(features)
         descriptors = F.normalize(self.descriptor_head(features), p=2, dim=1)

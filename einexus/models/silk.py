@@ -65,6 +65,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from einexus.errors import EinexusError
+from einexus.models.blocks import ConvHead, conv_relu_bn
 from einexus.models.checkpoints import (
     CheckpointSource,
     ImageExtractor,
@@ -93,11 +94,6 @@ OFFICIAL_PREFIXES = {
 }
 
 
-def _conv_relu_bn(c_in: int, c_out: int) -> nn.Sequential:
-    """Conv3x3 (no padding) -> ReLU -> BatchNorm, indices 0/1/2 as in the official blocks."""
-    return nn.Sequential(nn.Conv2d(c_in, c_out, kernel_size=3, padding=0), nn.ReLU(), nn.BatchNorm2d(c_out))
-
-
 class SiLKBackbone(nn.Module):
     """VGG-4 without pooling: ``layers[i]`` = two Conv-ReLU-BN blocks of ``BACKBONE_CHANNELS[i]`` channels."""
 
@@ -105,27 +101,13 @@ class SiLKBackbone(nn.Module):
         super().__init__()
         stages = []
         for c_in, c_out in zip((in_channels,) + channels[:-1], channels, strict=True):
-            stages.append(nn.Sequential(_conv_relu_bn(c_in, c_out), _conv_relu_bn(c_out, c_out)))
+            stages.append(nn.Sequential(conv_relu_bn(c_in, c_out, 0), conv_relu_bn(c_out, c_out, 0)))
         self.layers = nn.ModuleList(stages)
 
     def forward(self, x: Tensor) -> Tensor:
         for stage in self.layers:
             x = stage(x)
         return x
-
-
-class SiLKHead(nn.Module):
-    """Conv3x3-ReLU-BN (``block1``) then Conv1x1-BN (``block2``)."""
-
-    def __init__(self, in_channels: int, mid_channels: int, out_channels: int) -> None:
-        super().__init__()
-        self.block1 = _conv_relu_bn(in_channels, mid_channels)
-        self.block2 = nn.Sequential(
-            nn.Conv2d(mid_channels, out_channels, kernel_size=1), nn.BatchNorm2d(out_channels)
-        )
-
-    def forward(self, x: Tensor) -> Tensor:
-        return self.block2(self.block1(x))
 
 
 class SiLK(ImageExtractor):
@@ -143,8 +125,8 @@ class SiLK(ImageExtractor):
             )
         self.input_padding = input_padding
         self.backbone = SiLKBackbone()
-        self.detector_head = SiLKHead(FEATURE_CHANNELS, FEATURE_CHANNELS, 1)
-        self.descriptor_head = SiLKHead(FEATURE_CHANNELS, FEATURE_CHANNELS, self.descriptor_dim)
+        self.detector_head = ConvHead(FEATURE_CHANNELS, FEATURE_CHANNELS, 1, padding=0)
+        self.descriptor_head = ConvHead(FEATURE_CHANNELS, FEATURE_CHANNELS, self.descriptor_dim, padding=0)
         self.register_buffer("descriptor_scale_factor", torch.tensor(DESCRIPTOR_SCALE_FACTOR))
 
     def forward(self, image: Tensor) -> dict[str, Tensor]:

@@ -41,6 +41,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from einexus.errors import EinexusError
+from einexus.models.blocks import pad_to_multiple
 from einexus.models.checkpoints import (
     CheckpointSource,
     ImageExtractor,
@@ -92,9 +93,7 @@ class SuperPoint(ImageExtractor):
     def forward(self, image: Tensor) -> dict[str, Tensor]:
         self.check_image(image, min_size=CELL if self.pad_mode == "reflect" else 1)  # reflect: pad < size
         height, width = image.shape[-2:]
-        pad_h, pad_w = (-height) % CELL, (-width) % CELL
-        if pad_h or pad_w:
-            image = F.pad(image, (0, pad_w, 0, pad_h), mode=self.pad_mode)
+        image = pad_to_multiple(image, CELL, self.pad_mode)
         features = self.encode(image)
         logits = self.convPb(F.relu(self.convPa(features)))
         scores = logits_to_scores(logits, CELL, height, width)
