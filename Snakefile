@@ -11,6 +11,10 @@ configfile: "config.yaml"
 include: "workflow/rules/common.smk"
 include: "workflow/rules/data.smk"
 include: "workflow/rules/benchmark.smk"
+include: "workflow/rules/extractors.smk"
+include: "workflow/rules/lfd.smk"
+include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/tables.smk"
 
 
 onstart:
@@ -23,4 +27,7 @@ rule all:
     input:
         MVSEC_PAIRS,
         "results/figure_benchmark_pairs.png",
+        [f"results/{name}.csv" for name in TABLES],
+        "results/figure_temporal.csv",
+        [f"results/extractors/{e}_homography.csv" for e in EXTRACTORS],
     default_target: True

@@ -74,6 +74,81 @@ def _cmd_figure_pairs(args: argparse.Namespace) -> None:
     )
 
 
+def _cmd_image_extractor(args: argparse.Namespace) -> None:
+    from einexus.steps.extractors import image_extractor_step
+
+    image_extractor_step(
+        _params(args.params), args.extractor, args.frames, args.out, args.report, args.checkpoint, args.run_id
+    )
+
+
+def _cmd_teacher_cache(args: argparse.Namespace) -> None:
+    from einexus.steps.lfd import teacher_cache_step
+
+    teacher_cache_step(_params(args.params), args.extractor_file, args.sequences, args.out, args.run_id)
+
+
+def _cmd_lfd(args: argparse.Namespace) -> None:
+    from einexus.steps.lfd import lfd_step
+
+    lfd_step(
+        _params(args.params),
+        args.extractor_file,
+        args.cache,
+        args.sequences,
+        args.representation,
+        args.dt_ms,
+        args.losses,
+        args.out,
+        args.run_id,
+    )
+
+
+def _cmd_rpe(args: argparse.Namespace) -> None:
+    from einexus.steps.evaluate import METHOD_SLUGS, rpe_step
+
+    rpe_step(
+        _params(args.params),
+        METHOD_SLUGS[args.method],
+        args.extractor_file,
+        args.student,
+        args.pairs,
+        args.sequences,
+        args.infer_dt_ms,
+        args.out,
+        args.summary,
+        args.run_id,
+    )
+
+
+def _cmd_similarity(args: argparse.Namespace) -> None:
+    from einexus.steps.evaluate import METHOD_SLUGS, similarity_step
+
+    similarity_step(
+        _params(args.params),
+        METHOD_SLUGS[args.method],
+        args.extractor_file,
+        args.student,
+        args.sequences,
+        args.infer_dt_ms,
+        args.out,
+        args.summary,
+        args.run_id,
+    )
+
+
+def _cmd_table(args: argparse.Namespace) -> None:
+    from einexus.steps.tables import table_step
+
+    table_step(_params(args.params), args.table, args.summaries, args.out, args.markdown, args.run_id)
+
+
+def _cmd_figure_temporal(args: argparse.Namespace) -> None:
+    from einexus.steps.tables import figure_temporal_step
+
+    figure_temporal_step(_params(args.params), args.summaries, args.out, args.figure, args.run_id)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="einexus", description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=None, help="CPU threads for numba, torch and OpenMP")
@@ -123,6 +198,65 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pairs", type=Path, required=True)
     p.add_argument("--sequences", type=Path, nargs="+", required=True)
     p.add_argument("--out", type=Path, required=True)
+
+    p = add("image-extractor", _cmd_image_extractor, "import or train an image extractor; its homography MMA")
+    p.add_argument("--params", required=True)
+    p.add_argument("--extractor", required=True)
+    p.add_argument("--frames", type=Path, nargs="+", required=True, help="rectified training sequences")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--report", type=Path, required=True)
+    p.add_argument("--checkpoint", type=Path, required=True, help="training checkpoint, for resuming")
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("teacher-cache", _cmd_teacher_cache, "cache the frozen teacher's outputs on the training views")
+    p.add_argument("--params", required=True)
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("lfd", _cmd_lfd, "distil one event extractor from its cached teacher")
+    p.add_argument("--params", required=True)
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--cache", type=Path, required=True)
+    p.add_argument("--sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--representation", required=True)
+    p.add_argument("--dt-ms", type=int, required=True)
+    p.add_argument("--losses", required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    for name, func, help_ in (
+        ("rpe", _cmd_rpe, "relative pose estimation over the pairs file, one method"),
+        ("similarity", _cmd_similarity, "keypoint similarity of events vs. the image at the same time"),
+    ):
+        p = add(name, func, help_)
+        p.add_argument("--params", required=True)
+        p.add_argument("--method", required=True, choices=("image-image", "teacher-events", "ours"))
+        p.add_argument("--extractor-file", type=Path, required=True)
+        p.add_argument("--student", type=Path, default=None, help="the distilled student (method Ours)")
+        if name == "rpe":
+            p.add_argument("--pairs", type=Path, required=True)
+        p.add_argument("--sequences", type=Path, nargs="+", required=True)
+        p.add_argument("--infer-dt-ms", type=int, required=True)
+        p.add_argument("--out", type=Path, required=True)
+        p.add_argument("--summary", type=Path, required=True)
+        p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("table", _cmd_table, "one of the paper's tables from evaluation summaries")
+    p.add_argument("--params", required=True)
+    p.add_argument("--table", required=True)
+    p.add_argument("--summaries", type=Path, nargs="+", required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--markdown", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("figure-temporal", _cmd_figure_temporal, "trained vs. inference event window (Fig. 6)")
+    p.add_argument("--params", required=True)
+    p.add_argument("--summaries", type=Path, nargs="+", required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--figure", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
     return parser
 
 

@@ -26,7 +26,7 @@ def tracking_uri() -> str:
     return os.environ.get("MLFLOW_TRACKING_URI", DEFAULT_URI)
 
 
-def _retry(fn: Callable[..., T], *args: Any, attempts: int = 12, **kwargs: Any) -> T:
+def retry(fn: Callable[..., T], *args: Any, attempts: int = 12, **kwargs: Any) -> T:
     """Call ``fn``, retrying with jittered back-off while the store reports a lock or a busy connection."""
     delay = 0.2
     for attempt in range(attempts):
@@ -69,8 +69,13 @@ def _flatten(params: dict, prefix: str = "") -> dict[str, str]:
     return out
 
 
+def metric_key(name: str) -> str:
+    """MLflow's name for a metric: the paper's ``x@k`` columns become ``x_at_k`` (MLflow refuses '@')."""
+    return name.replace("@", "_at_")
+
+
 class JobRun:
-    """A handle on the active run that retries every write."""
+    """A handle on the active run that retries every write; metric names go through ``metric_key``."""
 
     def __init__(self, client: Any, run_id: str):
         self._client = client
@@ -80,20 +85,33 @@ class JobRun:
         import mlflow.entities
 
         now = int(time.time() * 1000)
-        batch = [mlflow.entities.Metric(k, float(v), now, step) for k, v in metrics.items()]
-        _retry(self._client.log_batch, self.run_id, metrics=batch)
+        batch = [mlflow.entities.Metric(metric_key(k), float(v), now, step) for k, v in metrics.items()]
+        retry(self._client.log_batch, self.run_id, metrics=batch)
+
+    def log_steps(self, rows: Iterable[tuple[int, dict[str, float]]]) -> None:
+        """Many steps' metrics in a few writes, so that a training loop does not pay one write per step."""
+        import mlflow.entities
+
+        now = int(time.time() * 1000)
+        batch = [
+            mlflow.entities.Metric(metric_key(k), float(v), now, step)
+            for step, row in rows
+            for k, v in row.items()
+        ]
+        for start in range(0, len(batch), 1000):
+            retry(self._client.log_batch, self.run_id, metrics=batch[start : start + 1000])
 
     def log_series(self, key: str, values: Iterable[float]) -> None:
         """A whole curve in batches, one step per value (a distribution, a loss curve)."""
         import mlflow.entities
 
         now = int(time.time() * 1000)
-        batch = [mlflow.entities.Metric(key, float(v), now, k) for k, v in enumerate(values)]
+        batch = [mlflow.entities.Metric(metric_key(key), float(v), now, k) for k, v in enumerate(values)]
         for start in range(0, len(batch), 1000):
-            _retry(self._client.log_batch, self.run_id, metrics=batch[start : start + 1000])
+            retry(self._client.log_batch, self.run_id, metrics=batch[start : start + 1000])
 
     def log_artifact(self, path: str | Path, subdir: str | None = None) -> None:
-        _retry(self._client.log_artifact, self.run_id, str(path), subdir)
+        retry(self._client.log_artifact, self.run_id, str(path), subdir)
 
 
 @contextlib.contextmanager
@@ -104,22 +122,22 @@ def job_run(
     import mlflow
 
     client = mlflow.MlflowClient(tracking_uri=tracking_uri())
-    exp = _retry(client.get_experiment_by_name, stage)
+    exp = retry(client.get_experiment_by_name, stage)
     if exp is None:  # a job started outside Snakemake: this process is alone, so creating is safe
-        experiment_id = _retry(client.create_experiment, stage)
+        experiment_id = retry(client.create_experiment, stage)
     else:
         experiment_id = exp.experiment_id
-    run = _retry(client.create_run, experiment_id, run_name=name, tags={"stage": stage, **tags})
+    run = retry(client.create_run, experiment_id, run_name=name, tags={"stage": stage, **tags})
     run_id = run.info.run_id
     handle = JobRun(client, run_id)
     try:
         flat = _flatten(params)
         items = [mlflow.entities.Param(k, v) for k, v in flat.items()]
         for start in range(0, len(items), 100):
-            _retry(client.log_batch, run_id, params=items[start : start + 100])
+            retry(client.log_batch, run_id, params=items[start : start + 100])
         yield handle
     except BaseException:
-        _retry(client.set_terminated, run_id, "FAILED")
+        retry(client.set_terminated, run_id, "FAILED")
         raise
-    _retry(client.set_terminated, run_id, "FINISHED")
+    retry(client.set_terminated, run_id, "FINISHED")
     write_text_atomic(run_id_path, run_id + "\n")

@@ -47,9 +47,9 @@ def smoke_workdir(tmp: Path) -> Path:
 
 @pytest.fixture(scope="session")
 def smoke_run(tmp_path_factory) -> Path:
-    """The smoke preset's pairs file and figure, built by the real DAG; returns the working directory."""
+    """Everything the default target builds, on the smoke preset, by the real DAG; the working directory."""
     work = smoke_workdir(tmp_path_factory.mktemp("smoke"))
-    proc = run_snakemake(work, "data/benchmarks/mvsec_rpe.csv", "results/figure_benchmark_pairs.png")
+    proc = run_snakemake(work)
     assert proc.returncode == 0, proc.stderr[-4000:]
     return work
 

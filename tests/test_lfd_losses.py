@@ -242,3 +242,28 @@ def test_smoke_training_lowers_the_loss(one_thread) -> None:
     print(f"LFD smoke training: {history[0]:.4f} -> {float(final):.4f}, {wall:.2f} s wall, {cpu:.2f} s CPU")
     assert float(final) < 0.7 * history[0]
     assert cpu < 10.0  # CPU time of this process: wall time also counts other jobs on a shared machine
+
+
+@pytest.mark.parametrize(("stride", "size"), [(8, (29, 43)), (4, (16, 20)), (1, (9, 11))])
+def test_descriptor_loss_equals_dense_upsampling_of_the_whole_map(stride, size) -> None:
+    # the loss samples only masked pixels; it must equal upsampling, cropping and normalising the whole map
+    gen = torch.Generator().manual_seed(3)
+    h, w = size
+    coarse = (-(-h // stride), -(-w // stride))
+    student = torch.randn(2, 16, *coarse, generator=gen, requires_grad=True)
+    teacher = torch.randn(2, 16, *coarse, generator=gen)
+    mask = torch.rand(2, 1, h, w, generator=gen) > 0.6
+
+    def dense(d: torch.Tensor) -> torch.Tensor:
+        up = F.interpolate(
+            d, size=(coarse[0] * stride, coarse[1] * stride), mode="bilinear", align_corners=False
+        )
+        return F.normalize(up[..., :h, :w], dim=1)
+
+    per_pixel = (dense(student) - dense(teacher)).abs().sum(dim=1, keepdim=True)
+    expected = per_pixel[mask].sum() / mask.sum()
+    got = descriptor_loss(student, teacher, mask, stride=stride)
+    assert float(got) == pytest.approx(float(expected), rel=1e-5)
+    (grad_got,) = torch.autograd.grad(got, student)
+    (grad_expected,) = torch.autograd.grad(expected, student)
+    assert torch.allclose(grad_got, grad_expected, atol=1e-6)

@@ -91,7 +91,7 @@ def test_retry_only_on_lock_errors(monkeypatch):
             raise RuntimeError("(sqlite3.OperationalError) database is locked")
         return "ok"
 
-    assert tracking._retry(flaky) == "ok" and len(calls) == 3
+    assert tracking.retry(flaky) == "ok" and len(calls) == 3
 
     def broken():
         calls.append(1)
@@ -99,7 +99,7 @@ def test_retry_only_on_lock_errors(monkeypatch):
 
     calls.clear()
     with pytest.raises(RuntimeError, match="no such table"):
-        tracking._retry(broken)
+        tracking.retry(broken)
     assert len(calls) == 1
 
     def always_busy():
@@ -108,5 +108,5 @@ def test_retry_only_on_lock_errors(monkeypatch):
 
     calls.clear()
     with pytest.raises(RuntimeError, match="busy"):
-        tracking._retry(always_busy, attempts=4)
+        tracking.retry(always_busy, attempts=4)
     assert len(calls) == 4  # gives up after the last attempt and re-raises

@@ -46,6 +46,7 @@ class ImageExtractor(nn.Module):
     name: str = "image-extractor"
     descriptor_dim: int = 0
     stride: int = 1
+    feature_channels: int = 128  # channels of ``features``, the map L_feats distils
 
     def __init__(self) -> None:
         super().__init__()

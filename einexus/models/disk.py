@@ -83,6 +83,7 @@ class DISK(ImageExtractor):
     name = "disk"
     descriptor_dim = 128
     stride = 1
+    feature_channels = FEATURE_CHANNELS
 
     def __init__(self, pad_mode: str = "replicate") -> None:
         super().__init__()

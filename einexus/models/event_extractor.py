@@ -63,6 +63,7 @@ class EventExtractor(nn.Module):
         feat_channels: int = FEATURE_CHANNELS,
         detector_channels: int = DETECTOR_CHANNELS,
         name: str = "event-extractor",
+        stage_channels: tuple[int, ...] = STAGE_CHANNELS,
     ) -> None:
         super().__init__()
         for label, value in (
@@ -70,6 +71,7 @@ class EventExtractor(nn.Module):
             ("descriptor_dim", descriptor_dim),
             ("feat_channels", feat_channels),
             ("detector_channels", detector_channels),
+            *(("stage_channels", c) for c in stage_channels),
         ):
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise EinexusError(f"{name}: {label} must be a positive integer, got {value!r}")
@@ -86,7 +88,13 @@ class EventExtractor(nn.Module):
         self.score_channels = score_channels_for(stride)
         self.num_pools = int(math.log2(stride))
 
-        channels = (*STAGE_CHANNELS, feat_channels)
+        if len(stage_channels) != len(STAGE_CHANNELS):
+            raise EinexusError(
+                f"{name}: stage_channels needs {len(STAGE_CHANNELS)} widths, got {list(stage_channels)}"
+            )
+        self.stage_channels = tuple(stage_channels)
+        self.detector_channels = detector_channels
+        channels = (*stage_channels, feat_channels)
         stages = []
         for c_in, c_out in zip((in_channels, *channels[:-1]), channels, strict=True):
             stages.append(nn.Sequential(conv_relu_bn(c_in, c_out, 1), conv_relu_bn(c_out, c_out, 1)))
@@ -96,21 +104,30 @@ class EventExtractor(nn.Module):
 
     @classmethod
     def for_teacher(
-        cls, teacher: ImageExtractor, in_channels: int, feat_channels: int | None = None
+        cls,
+        teacher: ImageExtractor,
+        in_channels: int,
+        feat_channels: int | None = None,
+        stage_channels: tuple[int, ...] = STAGE_CHANNELS,
+        detector_channels: int = DETECTOR_CHANNELS,
     ) -> EventExtractor:
         """A student whose outputs have the teacher's keys and shapes (stride, descriptor and score sizes).
 
         ``feat_channels`` (the backbone width compared by feature distillation) defaults to the teacher's
-        ``feature_channels`` attribute if it has one, else 128 (SuperPoint conv4b and SiLK both give 128).
+        ``feature_channels`` (128 for SuperPoint conv4b and SiLK, 80 for DISK).
+        ``stage_channels`` and ``detector_channels`` are the widths that do not meet the teacher; the paper's
+        are the defaults, and a CPU preset may narrow them (the full-resolution students cost most).
         """
         if feat_channels is None:
-            feat_channels = getattr(teacher, "feature_channels", FEATURE_CHANNELS)
+            feat_channels = teacher.feature_channels
         return cls(
             in_channels=in_channels,
             stride=teacher.stride,
             descriptor_dim=teacher.descriptor_dim,
             feat_channels=feat_channels,
+            detector_channels=detector_channels,
             name=f"event-{teacher.name}",
+            stage_channels=tuple(stage_channels),
         )
 
     def check_events(self, events: Tensor) -> None:

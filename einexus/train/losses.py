@@ -86,36 +86,52 @@ def _infer_stride(coarse: tuple[int, int], full: tuple[int, int]) -> int:
     return stride
 
 
-def upsample_descriptors(descriptors: Tensor, height: int, width: int, stride: int | None = None) -> Tensor:
-    """Dense ``[B, D, height, width]`` unit descriptors from a map at ``1/stride`` (inferred if None).
+def descriptors_at_pixels(descriptors: Tensor, rows: Tensor, cols: Tensor, stride: int) -> Tensor:
+    """Unit descriptors ``[N, D]`` of one map ``[D, h, w]`` at full-resolution pixels ``(rows, cols)``.
 
-    The map is upsampled to the padded size ``(h*stride, w*stride)`` and cropped, so cells stay anchored at
-    the top-left pixel as in the extractors (which pad bottom/right when a size is not divisible).
+    Equal to upsampling the map bilinearly (``align_corners=False``) to the padded size ``(h*stride,
+    w*stride)``, reading those pixels and L2-normalising them, but it only computes the pixels asked for:
+    ``grid_sample`` at the pixel centres with border clamping is that interpolation, point by point.
     """
-    h, w = descriptors.shape[-2:]
-    if stride is None:
-        stride = _infer_stride((h, w), (height, width))
-    if stride > 1:
-        descriptors = F.interpolate(
-            descriptors, size=(h * stride, w * stride), mode="bilinear", align_corners=False
-        )
-    if descriptors.shape[-2] < height or descriptors.shape[-1] < width:
-        raise ValueError(f"descriptor map {h}x{w} at stride {stride} does not cover a {height}x{width} image")
-    return F.normalize(descriptors[..., :height, :width], p=2, dim=1)
+    d, h, w = descriptors.shape
+    if stride == 1:
+        picked = descriptors[:, rows, cols]
+    else:
+        x = 2.0 * (cols.to(descriptors.dtype) + 0.5) / (w * stride) - 1.0
+        y = 2.0 * (rows.to(descriptors.dtype) + 0.5) / (h * stride) - 1.0
+        grid = torch.stack([x, y], dim=-1)[None, None]
+        picked = F.grid_sample(
+            descriptors[None], grid, mode="bilinear", padding_mode="border", align_corners=False
+        )[0, :, 0]
+    return F.normalize(picked.transpose(0, 1), p=2, dim=1)
 
 
 def descriptor_loss(
     student_descriptors: Tensor, teacher_descriptors: Tensor, event_mask: Tensor, stride: int | None = None
 ) -> Tensor:
-    """L_desc: per-pixel L1 (summed over channels) of upsampled unit descriptors, mean over masked pixels."""
+    """L_desc: per-pixel L1 (summed over channels) of upsampled unit descriptors, mean over masked pixels.
+
+    Only the masked pixels are interpolated (``descriptors_at_pixels``): the full upsampled maps of a
+    256-d SuperPoint student cost more than the student itself, and unmasked pixels do not count.
+    """
     _check_same_shape(student_descriptors, teacher_descriptors, "descriptors")
-    if event_mask.dim() != 4:
+    if event_mask.dim() != 4 or event_mask.shape[:2] != (student_descriptors.shape[0], 1):
         raise ValueError(f"event mask must have shape [B, 1, H, W], got {tuple(event_mask.shape)}")
     height, width = event_mask.shape[-2:]
-    student = upsample_descriptors(student_descriptors, height, width, stride)
-    teacher = upsample_descriptors(teacher_descriptors.detach(), height, width, stride)
-    mask = _as_mask(event_mask, student)
-    return _masked_pixel_mean((student - teacher).abs().sum(dim=1, keepdim=True), mask)
+    h, w = student_descriptors.shape[-2:]
+    if stride is None:
+        stride = _infer_stride((h, w), (height, width))
+    if h * stride < height or w * stride < width:
+        raise ValueError(f"descriptor map {h}x{w} at stride {stride} does not cover a {height}x{width} image")
+    mask = event_mask[:, 0] != 0
+    total = student_descriptors.new_zeros(())
+    for b in range(mask.shape[0]):
+        rows, cols = torch.nonzero(mask[b], as_tuple=True)
+        if len(rows):
+            ours = descriptors_at_pixels(student_descriptors[b], rows, cols, stride)
+            target = descriptors_at_pixels(teacher_descriptors[b].detach(), rows, cols, stride)
+            total = total + (ours - target).abs().sum()
+    return total / mask.sum().clamp(min=1).to(total.dtype)
 
 
 def feature_loss(student_features: Tensor, teacher_features: Tensor) -> Tensor:

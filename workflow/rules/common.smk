@@ -9,6 +9,7 @@ from einexus import __version__
 from einexus.config import resolve
 from einexus.data.mvsec import scene_of
 from einexus.errors import ConfigError
+from einexus.models.registry import EXTRACTORS
 
 try:
     CFG = resolve(config, Path(workflow.current_basedir).parent / "schemas" / "config.schema.yaml")
@@ -30,6 +31,12 @@ MVSEC_PAIRS = "data/benchmarks/mvsec_rpe.csv"
 wildcard_constraints:
     scene=r"[a-z_]+",
     sequence=r"[a-z_]+[0-9]+",
+    extractor="|".join(EXTRACTORS),
+    representation=r"voxel|stack|time_surface",
+    dt_ms=r"[0-9]+",
+    losses=r"[a-z+]+",
+    student=r"(voxel|stack|time_surface)_dt[0-9]+_[a-z+]+",
+    method=r"image-image|teacher-events",
 
 
 def mvsec_raw(sequence, kind):
@@ -50,3 +57,31 @@ def params_json(*sections):
     return json.dumps(
         {"einexus_version": __version__, "seed": CFG["seed"], **{s: CFG[s] for s in sections}}, sort_keys=True
     )
+
+
+def image_extractor(extractor):
+    return f"models/image/{extractor}.pt"
+
+
+def student_id(representation, dt_ms, losses):
+    return f"{representation}_dt{dt_ms}_{losses}"
+
+
+def student(extractor, sid):
+    return f"models/lfd/mvsec/{extractor}/{sid}.pt"
+
+
+LFD = CFG["lfd"]
+ABLATION = LFD["ablations"]
+MAIN_STUDENT = student_id(LFD["representation"], LFD["dt_ms"], LFD["losses"])
+# RPE reads events over the benchmark's window; similarity runs at every configured inference window.
+RPE_DT_MS = round(CFG["benchmark"]["mvsec"]["event_dt_s"] * 1000)
+SIM_DT_MS = CFG["evaluation"]["similarity"]["infer_dt_ms"]
+
+
+def rpe_summary(extractor, method):
+    return f"results/eval/mvsec/rpe/{extractor}/{method}_mnn.summary.csv"
+
+
+def similarity_summary(extractor, method, infer_dt_ms):
+    return f"results/eval/mvsec/similarity/{extractor}/{method}_infer{infer_dt_ms}_mnn.summary.csv"

@@ -2,8 +2,25 @@ $schema: "http://json-schema.org/draft-07/schema#"
 description: einexus configuration, after the chosen preset has been merged in
 type: object
 additionalProperties: false
-required: [preset, seed, mlflow, mvsec, synthetic, benchmark]
+required: [preset, seed, mlflow, mvsec, synthetic, benchmark, extractors, lfd, evaluation]
 definitions:
+  representation: {type: string, enum: [voxel, stack, time_surface]}
+  losses: {type: string, enum: [score, desc, score+desc, feats+score+desc]}
+  dt_ms: {type: integer, minimum: 1, maximum: 10000}
+  per_kind_int:
+    type: object
+    additionalProperties: false
+    required: [pooled, full_resolution]
+    properties:
+      pooled: {type: integer, minimum: 1}
+      full_resolution: {type: integer, minimum: 1}
+  student_width:
+    type: object
+    additionalProperties: false
+    required: [stage_channels, detector_channels]
+    properties:
+      stage_channels: {type: array, minItems: 3, maxItems: 3, items: {type: integer, minimum: 1}}
+      detector_channels: {type: integer, minimum: 1}
   sequence_list:
     type: array
     minItems: 1
@@ -112,3 +129,67 @@ properties:
               num_matches: {type: integer, minimum: 8}
           train_pairs: {type: integer, minimum: 0}
           train_overlap_min: {type: number, minimum: 0, maximum: 1}
+  extractors: {type: object}
+  lfd:
+    type: object
+    additionalProperties: false
+    required: [representation, num_bins, dt_ms, losses, crop, views, rotation_deg, flips, val_frames_per_sequence,
+               teacher_batch, epochs, batch, lr, weight_decay, checkpoint_every, student, ablations]
+    properties:
+      representation: {$ref: "#/definitions/representation"}
+      num_bins: {type: integer, minimum: 1, maximum: 64}
+      dt_ms: {$ref: "#/definitions/dt_ms"}
+      losses: {$ref: "#/definitions/losses"}
+      crop: {$ref: "#/definitions/per_kind_int"}
+      views: {$ref: "#/definitions/per_kind_int"}
+      rotation_deg: {type: number, minimum: 0, maximum: 45}
+      flips: {type: boolean}
+      val_frames_per_sequence: {type: integer, minimum: 0}
+      teacher_batch: {type: integer, minimum: 1}
+      epochs: {type: integer, minimum: 1}
+      batch: {type: integer, minimum: 1}
+      lr: {type: number, exclusiveMinimum: 0}
+      weight_decay: {type: number, minimum: 0}
+      checkpoint_every: {type: integer, minimum: 1}
+      student:
+        type: object
+        additionalProperties: false
+        required: [pooled, full_resolution]
+        properties:
+          pooled: {$ref: "#/definitions/student_width"}
+          full_resolution: {$ref: "#/definitions/student_width"}
+      ablations:
+        type: object
+        additionalProperties: false
+        required: [extractor, representations, losses, dt_ms]
+        properties:
+          extractor: {type: string, enum: [superpoint, silk, disk]}
+          representations: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/representation"}}
+          losses: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/losses"}}
+          dt_ms: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/dt_ms"}}
+  evaluation:
+    type: object
+    additionalProperties: false
+    required: [k, border, nms_radius, matcher, min_matches, count_failures, event_mask_quirk, similarity]
+    properties:
+      k: {type: integer, minimum: 1}
+      border: {type: integer, minimum: 0}
+      nms_radius: {type: integer, minimum: 0}
+      matcher:
+        type: object
+        additionalProperties: false
+        required: [dual_softmax, temperature, threshold]
+        properties:
+          dual_softmax: {type: boolean}
+          temperature: {type: number, exclusiveMinimum: 0}
+          threshold: {type: number, minimum: 0}
+      min_matches: {type: integer, minimum: 5}
+      count_failures: {type: boolean}
+      event_mask_quirk: {type: boolean}
+      similarity:
+        type: object
+        additionalProperties: false
+        required: [num_frames, infer_dt_ms]
+        properties:
+          num_frames: {type: integer, minimum: 1}
+          infer_dt_ms: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/dt_ms"}}

@@ -1,0 +1,373 @@
+"""The paper's tables rebuilt from evaluation summaries, each reproduced number beside the paper's.
+
+A table is a ``TableSpec``: which summaries it takes (task), which leading columns name a row, which
+metrics it shows, and how a row finds its row in the paper's table (``einexus.report.reference``).
+Rows are never listed here: any (extractor, method, matcher, ...) that a summary brings becomes a row,
+with empty paper columns where the paper has no such row. Every metric with a paper value gets a
+``<metric>_paper`` column right after it; the Markdown rendering merges the two as ``reproduced (paper)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from einexus.errors import DataError, EinexusError
+from einexus.io import atomic_path, write_text_atomic
+from einexus.models.registry import DISPLAY_NAMES, EXTRACTORS
+from einexus.report.reference import load_reference
+from einexus.report.summaries import TASK_METRICS, Summary
+
+PAPER_SUFFIX = "_paper"
+INTER_METHODS = ("Teacher on events", "Ours")  # an event extractor against the frame extractor
+BASELINE_ORDER = ("E2VID+", "HyperE2VID")  # video reconstruction, then any other baseline by name
+MATCHER_ORDER = ("MNN", "LG (f.s.)", "LG (f.t.)")
+REPRESENTATIONS = {
+    "stack": "Event Stack",
+    "time_surface": "Time Surface",
+    "voxel": "Voxel Grid",
+    "count_image": "Count Image",  # what the teacher sees in "Teacher on events"
+}
+LOSS_TERMS = ("feats", "score", "desc")
+
+
+def _norm(value: Any) -> str:
+    return str(value).strip().casefold()
+
+
+def _rank(value: str, order: tuple[str, ...]) -> tuple[int, str]:
+    """Position in ``order`` (case-insensitive), unknown values after it in alphabetical order."""
+    known = [_norm(v) for v in order]
+    return (known.index(_norm(value)), "") if _norm(value) in known else (len(order), _norm(value))
+
+
+def extractor_name(s: Summary) -> str:
+    return DISPLAY_NAMES[s.extractor]
+
+
+def modality(method: str) -> str:
+    """'inter' for an event extractor matched against frames, 'intra' for frame-frame comparisons."""
+    return "inter" if _norm(method) in [_norm(m) for m in INTER_METHODS] else "intra"
+
+
+def method_rank(method: str) -> tuple:
+    """Image-Image, then the baselines (E2VID+, HyperE2VID, others by name), Teacher on events, Ours."""
+    if _norm(method) == _norm("Image-Image"):
+        return (0, 0, "")
+    if modality(method) == "inter":
+        return (2, *_rank(method, INTER_METHODS))
+    return (1, *_rank(method, BASELINE_ORDER))
+
+
+def weights_label(s: Summary) -> str:
+    """The teacher's weights, and for a student also its own."""
+    if s.student_source:
+        return f"teacher: {s.teacher_source}, student: {s.student_source}"
+    return s.teacher_source
+
+
+def representation_name(s: Summary) -> str:
+    return REPRESENTATIONS.get(s.representation, s.representation)
+
+
+def representation_label(s: Summary) -> str:
+    """Table 4's row name: the input representation for Ours, the method's name for a baseline."""
+    return representation_name(s) if _norm(s.method) == _norm("Ours") else s.method
+
+
+def loss_flags(s: Summary) -> dict[str, int]:
+    """``{"l_feats": 0/1, "l_score": 0/1, "l_desc": 0/1}`` from ``losses`` such as 'score+desc'."""
+    terms = [t.strip() for t in s.losses.split("+") if t.strip()]
+    if not terms:
+        raise DataError(s.path, "column 'losses' is empty; the loss ablation needs it")
+    unknown = [t for t in terms if t not in LOSS_TERMS]
+    if unknown:
+        known = "+".join(LOSS_TERMS)
+        raise DataError(s.path, f"unknown loss term {unknown[0]!r} in {s.losses!r}; known: {known}")
+    return {f"l_{t}": int(t in terms) for t in LOSS_TERMS}
+
+
+def _is_superpoint_ours(s: Summary) -> bool:
+    return s.extractor == "superpoint" and _norm(s.method) == _norm("Ours")
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """How one of the paper's tables is rebuilt (see the module docstring)."""
+
+    name: str
+    title: str
+    task: str
+    count_column: str  # what num_items counts: pairs or frames
+    paper_metrics: tuple[str, ...]  # shown with the paper's value
+    extra_metrics: tuple[str, ...]  # shown without (the paper has none for them)
+    identity: Callable[[Summary], dict[str, Any]]  # the leading columns
+    key_columns: tuple[str, ...]  # of the leading columns, those that name a row (no two alike)
+    order: Callable[[Summary], tuple]
+    paper_key: Callable[[Summary], tuple | None]  # None: the paper has no such row
+    reference_key: Callable[[pd.Series], tuple]
+
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        return self.paper_metrics + self.extra_metrics
+
+
+def _rpe_identity(s: Summary) -> dict[str, Any]:
+    return {
+        "extractor": extractor_name(s),
+        "modality": modality(s.method),
+        "method": s.method,
+        "matcher": s.matcher,
+        "weights": weights_label(s),
+    }
+
+
+def _similarity_identity(s: Summary) -> dict[str, Any]:
+    return {
+        "extractor": extractor_name(s),
+        "method": s.method,
+        "modality": modality(s.method),
+        "weights": weights_label(s),
+    }
+
+
+def _representation_identity(s: Summary) -> dict[str, Any]:
+    return {
+        "extractor": extractor_name(s),
+        "representation": representation_label(s),
+        "method": s.method,
+        "weights": weights_label(s),
+    }
+
+
+def _loss_identity(s: Summary) -> dict[str, Any]:
+    return {
+        **loss_flags(s),
+        "extractor": extractor_name(s),
+        "method": s.method,
+        "representation": representation_name(s),
+        "weights": weights_label(s),
+    }
+
+
+def _extractor_rank(s: Summary) -> int:
+    return EXTRACTORS.index(s.extractor)
+
+
+SIMILARITY_PAPER = ("repeatability@1", "repeatability@3", "vdd@1", "vdd@3", "vda@1", "vda@3")
+ABLATION_METRICS = ("repeatability@1", "vdd@1", "vda@1")
+
+TABLES: dict[str, TableSpec] = {
+    spec.name: spec
+    for spec in (
+        TableSpec(
+            name="rpe_mvsec",
+            title="Table 2: relative pose estimation on MVSEC-RPE",
+            task="rpe",
+            count_column="num_pairs",
+            paper_metrics=TASK_METRICS["rpe"],
+            extra_metrics=(),
+            identity=_rpe_identity,
+            key_columns=("extractor", "method", "matcher"),
+            order=lambda s: (_extractor_rank(s), method_rank(s.method), _rank(s.matcher, MATCHER_ORDER)),
+            paper_key=lambda s: (_norm(extractor_name(s)), _norm(s.method), _norm(s.matcher)),
+            reference_key=lambda r: (_norm(r["extractor"]), _norm(r["method"]), _norm(r["matcher"])),
+        ),
+        TableSpec(
+            name="similarity",
+            title="Table 1: keypoint and descriptor similarity on MVSEC",
+            task="similarity",
+            count_column="num_frames",
+            paper_metrics=SIMILARITY_PAPER,
+            extra_metrics=tuple(m for m in TASK_METRICS["similarity"] if m not in SIMILARITY_PAPER),
+            identity=_similarity_identity,
+            key_columns=("extractor", "method"),
+            order=lambda s: (_extractor_rank(s), method_rank(s.method)),
+            paper_key=lambda s: (_norm(extractor_name(s)), _norm(s.method)),
+            reference_key=lambda r: (_norm(r["extractor"]), _norm(r["method"])),
+        ),
+        TableSpec(
+            name="representation",
+            title="Table 4: event representations (SuperPoint)",
+            task="similarity",
+            count_column="num_frames",
+            paper_metrics=ABLATION_METRICS,
+            extra_metrics=(),
+            identity=_representation_identity,
+            key_columns=("extractor", "representation", "method"),
+            order=lambda s: (
+                _extractor_rank(s),
+                method_rank(s.method),
+                _rank(s.representation, tuple(REPRESENTATIONS)),
+            ),
+            paper_key=lambda s: (_norm(representation_label(s)),) if s.extractor == "superpoint" else None,
+            reference_key=lambda r: (_norm(r["representation"]),),
+        ),
+        TableSpec(
+            name="loss_ablation",
+            title="Table 5: loss ablation (SuperPoint)",
+            task="similarity",
+            count_column="num_frames",
+            paper_metrics=ABLATION_METRICS,
+            extra_metrics=(),
+            identity=_loss_identity,
+            key_columns=("l_feats", "l_score", "l_desc", "extractor", "method", "representation"),
+            order=lambda s: _loss_order(loss_flags(s), s),
+            paper_key=lambda s: tuple(loss_flags(s).values()) if _is_superpoint_ours(s) else None,
+            reference_key=lambda r: (int(r["l_feats"]), int(r["l_score"]), int(r["l_desc"])),
+        ),
+    )
+}
+
+
+def _loss_order(flags: dict[str, int], s: Summary) -> tuple:
+    """Fewer loss terms first; among equals the score loss before the descriptor loss (the paper's order)."""
+    f, sc, d = flags["l_feats"], flags["l_score"], flags["l_desc"]
+    return (_extractor_rank(s), method_rank(s.method), f + sc + d, f, 1 - sc, d)
+
+
+def table_spec(name: str) -> TableSpec:
+    if name not in TABLES:
+        raise EinexusError(f"unknown table {name!r}; expected one of {', '.join(TABLES)}")
+    return TABLES[name]
+
+
+def paper_lookup(
+    reference: pd.DataFrame, key: Callable[[pd.Series], tuple], metrics: tuple[str, ...], name: str
+) -> dict[tuple, dict[str, float]]:
+    """The paper's metric values by row key; a reference table lacking a metric is a packaging error."""
+    missing = [m for m in metrics if m not in reference.columns]
+    if missing:
+        raise EinexusError(f"the paper's table '{name}' has no column '{missing[0]}'")
+    out: dict[tuple, dict[str, float]] = {}
+    for _, row in reference.iterrows():
+        out[key(row)] = {m: float(row[m]) for m in metrics}
+    return out
+
+
+def check_unique(summaries: list[Summary], key: Callable[[Summary], tuple], what: str) -> None:
+    """One-line DataError naming both files when two summaries would fill the same row."""
+    seen: dict[tuple, Summary] = {}
+    for s in summaries:
+        k = key(s)
+        if k in seen:
+            shown = ", ".join(str(v) for v in k)
+            raise DataError(s.path, f"same {what} ({shown}) as {seen[k].path}")
+        seen[k] = s
+
+
+def build_table(name: str, summaries: list[Summary]) -> pd.DataFrame:
+    """Table ``name`` from validated summaries, ordered, the paper's values beside the reproduced ones."""
+    spec = table_spec(name)
+    for s in summaries:
+        if s.task != spec.task:
+            raise DataError(s.path, f"task is '{s.task}', table '{name}' needs '{spec.task}' summaries")
+    check_unique(summaries, lambda s: tuple(spec.identity(s)[c] for c in spec.key_columns), "row")
+    paper = paper_lookup(load_reference(name), spec.reference_key, spec.paper_metrics, name)
+    rows = []
+    for s in sorted(summaries, key=spec.order):
+        key = spec.paper_key(s)
+        values = paper.get(key) if key is not None else None
+        row: dict[str, Any] = {**spec.identity(s), spec.count_column: s.num_items, "failures": s.num_failed}
+        for m in spec.paper_metrics:
+            row[m] = s.metrics[m]
+            row[m + PAPER_SUFFIX] = values[m] if values else math.nan
+        for m in spec.extra_metrics:
+            row[m] = s.metrics[m]
+        row["run_id"] = s.run_id
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    for column in (spec.count_column, "failures", "l_feats", "l_score", "l_desc"):
+        if column in df:
+            df[column] = df[column].astype("Int64")
+    return df
+
+
+# --- writing ---------------------------------------------------------------------------------------------
+
+
+def format_number(value: Any) -> str:
+    """A cell: empty for a missing value, integers as such, other numbers with up to three decimals."""
+    if value is None or (isinstance(value, float) and math.isnan(value)) or value is pd.NA:
+        return ""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if float(value).is_integer():
+            return str(int(value))
+        text = f"{float(value):.3f}".rstrip("0").rstrip(".")
+        return text if text not in ("", "-0") else "0"
+    return str(value)
+
+
+def _numeric(series: pd.Series) -> bool:
+    return pd.api.types.is_numeric_dtype(series.dtype) and not pd.api.types.is_bool_dtype(series.dtype)
+
+
+def markdown_table(df: pd.DataFrame) -> str:
+    """A GitHub Markdown table; ``<m>`` and ``<m>_paper`` merge into one ``reproduced (paper)`` cell."""
+    columns = [c for c in df.columns if not (c.endswith(PAPER_SUFFIX) and c.removesuffix(PAPER_SUFFIX) in df)]
+    cells = []
+    for _, row in df.iterrows():
+        line = []
+        for c in columns:
+            text = format_number(row[c])
+            paper = row.get(c + PAPER_SUFFIX)
+            if c + PAPER_SUFFIX in df and format_number(paper) != "":
+                text = f"{text or 'n/a'} ({format_number(paper)})"
+            line.append(text.replace("|", "\\|"))
+        cells.append(line)
+    right = [_numeric(df[c]) for c in columns]
+    out = ["| " + " | ".join(c.replace("|", "\\|") for c in columns) + " |"]
+    out.append("|" + "|".join("---:" if r else ":---" for r in right) + "|")
+    out += ["| " + " | ".join(line) + " |" for line in cells]
+    return "\n".join(out) + "\n"
+
+
+def weights_note(df: pd.DataFrame) -> str:
+    """Which weights produced the rows: each distinct (extractor, weights), in row order."""
+    pairs = list(dict.fromkeys(zip(df["extractor"], df["weights"], strict=True)))
+    return "; ".join(f"{e}: {w or 'not named'}" for e, w in pairs)
+
+
+def markdown_document(
+    title: str,
+    df: pd.DataFrame,
+    dataset: str,
+    count_failures: tuple[str, ...] = (),
+    percent_aucs: bool = True,
+) -> str:
+    """Title, a short note (weights, units, where the numbers come from), then the table."""
+    note = [
+        f"Reproduced on `{dataset}`; each row is the evaluation run named in `run_id` (MLflow). "
+        "Cells read `reproduced (paper)` where the paper reports that row, else just `reproduced`.",
+        f"Weights: {weights_note(df)}." if "weights" in df else "",
+    ]
+    if percent_aucs and any("auc" in c for c in df.columns):
+        note.append("AUCs are percentages, as in the paper.")
+        if count_failures:
+            note.append(
+                f"`count_failures` = {', '.join(count_failures)} (True: failed items enter the AUCs as "
+                "infinite errors; False: they are left out, as in the authors' code)."
+            )
+    if any(c.startswith("vda") for c in df.columns):
+        note.append("VDA is in degrees.")
+    return f"# {title}\n\n" + " ".join(n for n in note if n) + "\n\n" + markdown_table(df)
+
+
+def write_csv(df: pd.DataFrame, path: str | Path) -> None:
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False)
+
+
+def write_table(name: str, summaries: list[Summary], out_csv: Path, out_md: Path) -> pd.DataFrame:
+    """Build table ``name`` and write its CSV and Markdown atomically; returns the table."""
+    df = build_table(name, summaries)
+    write_csv(df, out_csv)
+    policy = tuple(sorted({s.count_failures for s in summaries if s.count_failures}))
+    text = markdown_document(table_spec(name).title, df, summaries[0].dataset, policy)
+    write_text_atomic(out_md, text)
+    return df

@@ -1,0 +1,427 @@
+"""Evaluation stage: similarity and relative pose estimation, one MLflow run (stage "evaluate") per job.
+
+A job evaluates one method with one image extractor E_I at one inference window ``infer_dt_ms``:
+
+* ``"Ours"``: the distilled event extractor E_E on its event representation of ``[t - dt, t]``;
+* ``"Teacher on events"``: the frozen E_I on the event-count image of the same window;
+* ``"Image-Image"`` (RPE only): E_I on the frame at the event time.
+
+Side 1 is always E_I on the other frame. Both event methods restrict detection to the 3x3-dilated event
+mask. Outputs: the per-item CSV (one row per pair or frame, with a ``status``), the one-row summary CSV
+(``einexus.evaluate.summary``), and ``run_id``. Image-side features are computed once per frame and job and
+dropped after their last use, event-side features once per (sequence, window end).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections import Counter
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from einexus.benchmark import POSE_COLUMNS, read_pairs
+from einexus.data.sequence import Sequence
+from einexus.errors import DataError, EinexusError
+from einexus.evaluate import pose, similarity
+from einexus.evaluate.summary import summarize, summary_metrics
+from einexus.features import (
+    DetectionConfig,
+    Features,
+    MatcherConfig,
+    image_features,
+    student_event_features,
+    teacher_event_features,
+)
+from einexus.io import atomic_path
+from einexus.models.registry import load_image_extractor
+from einexus.models.student_io import StudentInfo, load_student
+from einexus.provenance import provenance
+from einexus.tracking import job_run
+
+DATASET = "mvsec"
+OURS, TEACHER_ON_EVENTS, IMAGE_IMAGE = "Ours", "Teacher on events", "Image-Image"
+METHODS = (IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS)
+METHOD_SLUGS = {"image-image": IMAGE_IMAGE, "ours": OURS, "teacher-events": TEACHER_ON_EVENTS}  # file names
+TASK_METHODS = {"rpe": METHODS, "similarity": (OURS, TEACHER_ON_EVENTS)}
+COUNT_IMAGE = "count_image"  # the representation column of "Teacher on events"
+PAIR_COLUMNS = ["sequence", "view0", "view1", "event_t", "image_t", "image0_index", "image1_index"]
+FRAME_COLUMNS = ["sequence", "image_index", "image_t"]
+
+
+def tqdm_mininterval() -> float:
+    """Seconds between progress updates: ``TQDM_MININTERVAL`` or 10 (keeps Snakemake logs short)."""
+    try:
+        return float(os.environ.get("TQDM_MININTERVAL", "10"))
+    except ValueError:
+        return 10.0
+
+
+class FeatureCache:
+    """Values computed on first request and dropped after their last announced use."""
+
+    def __init__(self, uses: Counter):
+        self._left = Counter(uses)
+        self._store: dict[Hashable, Any] = {}
+
+    def get(self, key: Hashable, compute: Callable[[], Any]) -> Any:
+        value = self._store[key] if key in self._store else compute()
+        self._left[key] -= 1
+        if self._left[key] > 0:
+            self._store[key] = value
+        else:
+            self._store.pop(key, None)
+        return value
+
+    def __len__(self) -> int:
+        return len(self._store)
+
+
+@dataclass
+class Evaluator:
+    """The models of one job and how each side's features are made."""
+
+    method: str
+    extractor: str
+    teacher: Any
+    student: Any | None
+    info: StudentInfo | None
+    detection: DetectionConfig
+    matcher: MatcherConfig
+    min_matches: int
+    infer_dt_ms: int | None
+
+    @classmethod
+    def load(
+        cls,
+        params: dict,
+        task: str,
+        method: str,
+        extractor_file: Path,
+        student_file: Path | None,
+        infer_dt_ms: int,
+    ) -> Evaluator:
+        if method not in TASK_METHODS[task]:
+            raise EinexusError(
+                f"evaluate {task}: unknown method {method!r}; expected one of {', '.join(TASK_METHODS[task])}"
+            )
+        if (method == OURS) != (student_file is not None):
+            need = "needs a student file" if method == OURS else "takes no student file"
+            raise EinexusError(f"evaluate {task}: method {method!r} {need}")
+        evaluation = params["evaluation"]
+        name, teacher = load_image_extractor(extractor_file)
+        student, info = None, None
+        if student_file is not None:
+            student, info = load_student(student_file)
+            if info.extractor != name:
+                raise DataError(
+                    student_file, f"student of {info.extractor!r}, but the image extractor is {name!r}"
+                )
+            if info.teacher_source != teacher.weights_source:
+                raise DataError(
+                    student_file,
+                    f"distilled from teacher weights {info.teacher_source!r}, but {extractor_file} holds "
+                    f"{teacher.weights_source!r}",
+                )
+        dt = None if method == IMAGE_IMAGE else int(infer_dt_ms)
+        if dt is not None and dt <= 0:
+            raise EinexusError(f"evaluate {task}: infer_dt_ms must be positive, got {infer_dt_ms}")
+        return cls(
+            method=method,
+            extractor=name,
+            teacher=teacher,
+            student=student,
+            info=info,
+            detection=DetectionConfig.from_params(evaluation),
+            matcher=MatcherConfig.from_params(evaluation),
+            min_matches=int(evaluation.get("min_matches", 5)),
+            infer_dt_ms=dt,
+        )
+
+    @property
+    def event_based(self) -> bool:
+        return self.method != IMAGE_IMAGE
+
+    def image_side(self, seq: Sequence, index: int) -> Features:
+        return image_features(self.teacher, seq.image(int(index)), self.detection)
+
+    def event_side(self, seq: Sequence, t_end: float) -> tuple[Features, int]:
+        """Features of the events in ``[t_end - infer_dt, t_end)`` and their number.
+
+        The window is read exactly as LFD training reads it (``train.lfd.EventInput``): half-open, the
+        representation's bins spanning ``(t_end - infer_dt, t_end)``.
+        """
+        assert self.infer_dt_ms is not None
+        t1 = float(t_end)
+        t0 = t1 - self.infer_dt_ms / 1000.0
+        events = seq.events_between(t0, t1)
+        h, w = seq.height, seq.width
+        if self.method == OURS:
+            assert self.student is not None and self.info is not None
+            f = student_event_features(
+                self.student,
+                events,
+                self.info.representation,
+                self.info.num_bins,
+                (t0, t1),
+                h,
+                w,
+                self.detection,
+            )
+        else:
+            f = teacher_event_features(self.teacher, events, h, w, self.detection)
+        return f, len(events)
+
+    def describe(self, task: str, run_id: str | None = None) -> dict[str, str]:
+        """The descriptive summary columns; empty where not applicable."""
+        info = self.info
+        meta = {
+            "dataset": DATASET,
+            "task": task,
+            "extractor": self.extractor,
+            "method": self.method,
+            "matcher": self.matcher.name,
+            "representation": "",
+            "train_dt_ms": "",
+            "infer_dt_ms": "" if self.infer_dt_ms is None else str(self.infer_dt_ms),
+            "losses": "",
+            "teacher_source": self.teacher.weights_source,
+            "student_source": "",
+            "run_id": run_id or "",
+        }
+        if self.method == TEACHER_ON_EVENTS:
+            meta["representation"] = COUNT_IMAGE
+        if info is not None:
+            meta.update(
+                representation=info.representation,
+                train_dt_ms=str(info.dt_ms),
+                losses="+".join(info.losses),
+                student_source=info.student_source,
+            )
+        return meta
+
+    def run_params(self, params: dict, task: str) -> dict:
+        """MLflow params of the job ("none" for what does not apply)."""
+        meta = self.describe(task)
+        return {
+            "dataset": DATASET,
+            "task": task,
+            "extractor": self.extractor,
+            "method": self.method,
+            "matcher": self.matcher.name,
+            "representation": meta["representation"] or "none",
+            "dt_ms": meta["train_dt_ms"] or "none",
+            "infer_dt_ms": meta["infer_dt_ms"] or "none",
+            "num_bins": "none" if self.info is None else str(self.info.num_bins),
+            "losses": meta["losses"] or "none",
+            "weights_source": meta["teacher_source"],
+            "student_source": meta["student_source"] or "none",
+            "seed": params.get("seed"),
+            "evaluation": params["evaluation"],
+        }
+
+    def run_name(self, task: str) -> str:
+        parts = [task, self.extractor, self.method.lower().replace(" ", "_").replace("-", "_")]
+        if self.info is not None:
+            parts.append(f"{self.info.representation}_dt{self.info.dt_ms}_{'+'.join(self.info.losses)}")
+        if self.infer_dt_ms is not None:
+            parts.append(f"infer{self.infer_dt_ms}")
+        return "_".join(parts)
+
+
+def _open_sequences(stack: contextlib.ExitStack, paths: list[Path]) -> dict[str, Sequence]:
+    seqs: dict[str, Sequence] = {}
+    for p in paths:
+        stem = Path(p).stem
+        if stem in seqs:
+            raise EinexusError(f"two test sequence files are named {stem!r}")
+        seqs[stem] = stack.enter_context(Sequence.open(p))
+    return seqs
+
+
+def _write_csv(df: pd.DataFrame, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False)
+
+
+def _finish(
+    run: Any, ev: Evaluator, task: str, items: pd.DataFrame, params: dict, out: Path, summary: Path
+) -> None:
+    _write_csv(items, out)
+    count_failures = bool(params["evaluation"]["count_failures"])
+    table = summarize(items, task, ev.describe(task, run.run_id), count_failures)
+    _write_csv(table, summary)
+    run.log_metrics(summary_metrics(table))
+    run.log_artifact(out)
+    run.log_artifact(summary)
+
+
+def _progress(total: int, desc: str) -> tqdm:
+    return tqdm(total=total, desc=desc, mininterval=tqdm_mininterval())
+
+
+# ---------------------------------------------------------------------------------------------- RPE
+
+
+def _read_rpe_pairs(path: Path, seqs: dict[str, Sequence]) -> pd.DataFrame:
+    try:
+        df = read_pairs(path)
+    except (OSError, ValueError) as error:
+        raise DataError(path, f"not a readable pairs file ({type(error).__name__})") from None
+    missing = [c for c in PAIR_COLUMNS + POSE_COLUMNS if c not in df.columns]
+    if missing:
+        raise DataError(path, f"missing column '{missing[0]}'")
+    unknown = sorted(set(df["sequence"].astype(str)) - set(seqs))
+    if unknown:
+        known = ", ".join(sorted(seqs)) or "none"
+        raise DataError(path, f"sequence {unknown[0]!r} is not among the test sequence files ({known})")
+    df = df.copy()
+    df["sequence"] = df["sequence"].astype(str)
+    for name in ("image0_index", "image1_index"):
+        for s, idx in zip(df["sequence"], df[name], strict=True):
+            if not 0 <= int(idx) < len(seqs[s].image_t):
+                raise DataError(path, f"{name} {int(idx)} is out of range for sequence {s!r}")
+    return df
+
+
+def evaluate_rpe(ev: Evaluator, pairs: pd.DataFrame, seqs: dict[str, Sequence]) -> pd.DataFrame:
+    """One row per pair: the pair's identity columns and ``pose.METRIC_COLUMNS``."""
+    image_keys = [(s, int(i)) for s, i in zip(pairs["sequence"], pairs["image1_index"], strict=True)]
+    if not ev.event_based:
+        image_keys += [(s, int(i)) for s, i in zip(pairs["sequence"], pairs["image0_index"], strict=True)]
+    images = FeatureCache(Counter(image_keys))
+    event_keys = [(s, float(t)) for s, t in zip(pairs["sequence"], pairs["event_t"], strict=True)]
+    events = FeatureCache(Counter(event_keys) if ev.event_based else Counter())
+    rows = []
+    with _progress(len(pairs), f"rpe {ev.extractor} {ev.method}") as bar:
+        for rec in pairs.to_dict("records"):
+            seq = seqs[rec["sequence"]]
+            s = rec["sequence"]
+            i1 = int(rec["image1_index"])
+            f1 = images.get((s, i1), lambda seq=seq, i1=i1: ev.image_side(seq, i1))
+            if ev.event_based:
+                t = float(rec["event_t"])
+                f0, n_events = events.get((s, t), lambda seq=seq, t=t: ev.event_side(seq, t))
+            else:
+                i0 = int(rec["image0_index"])
+                f0, n_events = images.get((s, i0), lambda seq=seq, i0=i0: ev.image_side(seq, i0)), None
+            T = np.array([rec[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
+            metrics = pose.evaluate_pair(
+                f0, f1, seq.K, seq.K, T, ev.matcher, ev.min_matches, num_events=n_events
+            )
+            rows.append({c: rec[c] for c in PAIR_COLUMNS} | metrics)
+            bar.update()
+    return pd.DataFrame(rows, columns=PAIR_COLUMNS + pose.METRIC_COLUMNS)
+
+
+def rpe_step(
+    params: dict,
+    method: str,
+    extractor_file: Path,
+    student_file: Path | None,
+    pairs: Path,
+    sequences: list[Path],
+    infer_dt_ms: int,
+    out: Path,
+    summary: Path,
+    run_id: Path,
+) -> None:
+    """Relative pose estimation on the MVSEC-RPE pairs: per-pair CSV ``out``, one-row ``summary``."""
+    task = "rpe"
+    ev = Evaluator.load(params, task, method, extractor_file, student_file, infer_dt_ms)
+    seed = params.get("seed")
+    tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
+    with contextlib.ExitStack() as stack:
+        seqs = _open_sequences(stack, sequences)
+        pair_table = _read_rpe_pairs(Path(pairs), seqs)
+        with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:
+            items = evaluate_rpe(ev, pair_table, seqs)
+            _finish(run, ev, task, items, params, Path(out), Path(summary))
+
+
+# ---------------------------------------------------------------------------------------- similarity
+
+
+def select_frames(seqs: dict[str, Sequence], num_frames: int, max_dt_s: float) -> list[tuple[str, int]]:
+    """``num_frames`` frames spread evenly over the pooled frames of the sequences (in the given order)
+    whose window ``[t - max_dt_s, t]`` lies after the first event; all of them if there are fewer.
+
+    Deterministic and independent of the job's own ``infer_dt_ms``: every window length sees the same
+    frames.
+    """
+    pool = [
+        (name, int(i))
+        for name, seq in seqs.items()
+        for i in np.flatnonzero(seq.image_t - max_dt_s >= seq.first_event_t)
+    ]
+    if num_frames <= 0 or not pool:
+        return []
+    if len(pool) <= num_frames:
+        return pool
+    picks = np.round(np.linspace(0, len(pool) - 1, num_frames)).astype(int)
+    return [pool[k] for k in picks]
+
+
+def evaluate_similarity(
+    ev: Evaluator, frames: list[tuple[str, int]], seqs: dict[str, Sequence]
+) -> pd.DataFrame:
+    """One row per frame: ``sequence, image_index, image_t`` and ``similarity.METRIC_COLUMNS``."""
+    rows = []
+    with _progress(len(frames), f"similarity {ev.extractor} {ev.method}") as bar:
+        for name, index in frames:
+            seq = seqs[name]
+            t = float(seq.image_t[index])
+            f0, n_events = ev.event_side(seq, t)
+            f1 = ev.image_side(seq, index) if n_events else Features.empty(f0.descriptor_dim)
+            metrics = similarity.evaluate_frame(
+                f0, f1, seq.width, seq.height, ev.matcher, ev.min_matches, num_events=n_events
+            )
+            rows.append({"sequence": name, "image_index": index, "image_t": t} | metrics)
+            bar.update()
+    return pd.DataFrame(rows, columns=FRAME_COLUMNS + similarity.METRIC_COLUMNS)
+
+
+def similarity_step(
+    params: dict,
+    method: str,
+    extractor_file: Path,
+    student_file: Path | None,
+    sequences: list[Path],
+    infer_dt_ms: int,
+    out: Path,
+    summary: Path,
+    run_id: Path,
+) -> None:
+    """Event-vs-image similarity on frames of the test sequences: per-frame CSV ``out``, ``summary``."""
+    task = "similarity"
+    ev = Evaluator.load(params, task, method, extractor_file, student_file, infer_dt_ms)
+    cfg = params["evaluation"]["similarity"]
+    max_dt_ms = max(int(d) for d in cfg["infer_dt_ms"])
+    seed = params.get("seed")
+    tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
+    with contextlib.ExitStack() as stack:
+        seqs = _open_sequences(stack, sequences)
+        frames = select_frames(seqs, int(cfg["num_frames"]), max_dt_ms / 1000.0)
+        if not frames:
+            raise EinexusError(
+                f"evaluate similarity: no frame of {', '.join(seqs) or 'the test sequences'} has "
+                f"{max_dt_ms} ms of events before it"
+            )
+        with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:
+            items = evaluate_similarity(ev, frames, seqs)
+            _finish(run, ev, task, items, params, Path(out), Path(summary))
+
+
+__all__ = [
+    "METHODS",
+    "FeatureCache",
+    "rpe_step",
+    "select_frames",
+    "similarity_step",
+]

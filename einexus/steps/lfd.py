@@ -1,0 +1,133 @@
+"""Distillation stage: the teacher cache of an extractor, and a student per {representation, Δt, losses}."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from einexus.errors import EinexusError
+from einexus.models.event_extractor import EventExtractor
+from einexus.models.registry import load_image_extractor
+from einexus.models.student_io import StudentInfo, save_student
+from einexus.provenance import provenance
+from einexus.tracking import job_run
+from einexus.train.lfd import EventInput, TrainParams, distil
+from einexus.train.lfd_data import CacheParams, build_teacher_cache, read_teacher_cache
+from einexus.train.losses import ABLATIONS
+from einexus.train.views import ViewParams
+
+
+def _kind(stride: int) -> str:
+    """Pooled (SuperPoint-like) and full-resolution (SiLK-, DISK-like) students differ in cost ~10x."""
+    return "pooled" if stride > 1 else "full_resolution"
+
+
+def _max_dt_s(lfd: dict) -> float:
+    return max([lfd["dt_ms"], *lfd["ablations"]["dt_ms"]]) / 1000.0
+
+
+def teacher_cache_step(
+    params: dict, extractor_file: Path, sequences: list[Path], out: Path, run_id: Path
+) -> None:
+    """Run the frozen teacher once over every training view and keep its outputs (``train.lfd_data``)."""
+    name, teacher = load_image_extractor(extractor_file)
+    lfd, ev = params["lfd"], params["evaluation"]
+    kind = _kind(teacher.stride)
+    cache_params = CacheParams(
+        views=ViewParams(lfd["crop"][kind], lfd["rotation_deg"], lfd["flips"]),
+        num_views=lfd["views"][kind],
+        val_frames_per_sequence=lfd["val_frames_per_sequence"],
+        max_dt_s=_max_dt_s(lfd),
+        batch=lfd["teacher_batch"],
+        k=ev["k"],
+        border=ev["border"],
+        nms_radius=ev["nms_radius"],
+    )
+    run_params = {"extractor": name, "weights_source": teacher.weights_source, **params}
+    tags = {"rule": "lfd_teacher_cache", **provenance(params, params["seed"])}
+    with job_run("extractors", f"teacher_cache/{name}", run_params, tags, run_id) as run:
+        run.log_metrics(build_teacher_cache(teacher, name, sequences, out, cache_params, params["seed"]))
+
+
+def lfd_step(
+    params: dict,
+    extractor_file: Path,
+    cache_file: Path,
+    sequences: list[Path],
+    representation: str,
+    dt_ms: int,
+    losses: str,
+    out: Path,
+    run_id: Path,
+) -> None:
+    """Distil one student from the cached teacher and save it with ``student_io.save_student``.
+
+    An interrupted job resumes from ``<out>.ckpt``; the checkpoint is removed once the student is saved, so
+    that a later forced rerun trains afresh instead of reloading a finished run.
+    """
+    if losses not in ABLATIONS:
+        raise EinexusError(f"unknown loss set {losses!r}; expected one of {', '.join(ABLATIONS)}")
+    name, teacher = load_image_extractor(extractor_file)
+    cache = read_teacher_cache(cache_file)
+    if cache.extractor != name or cache.weights_source != teacher.weights_source:
+        raise EinexusError(
+            f"{cache_file}: cache of {cache.extractor} ({cache.weights_source}), but the teacher is {name} "
+            f"({teacher.weights_source}); rebuild the cache"
+        )
+    lfd, ev = params["lfd"], params["evaluation"]
+    student_cfg = lfd["student"][_kind(teacher.stride)]
+    event_input = EventInput(representation, lfd["num_bins"], dt_ms, ev["event_mask_quirk"])
+    train = TrainParams(
+        losses=ABLATIONS[losses],
+        epochs=lfd["epochs"],
+        batch=lfd["batch"],
+        lr=lfd["lr"],
+        weight_decay=lfd["weight_decay"],
+        checkpoint_every=lfd["checkpoint_every"],
+        k=ev["k"],
+        border=ev["border"],
+        nms_radius=ev["nms_radius"],
+    )
+    seed = params["seed"]
+    torch.manual_seed(seed)  # the same initial student for every ablation of one extractor
+    student = EventExtractor.for_teacher(
+        teacher,
+        lfd["num_bins"],
+        stage_channels=tuple(student_cfg["stage_channels"]),
+        detector_channels=student_cfg["detector_channels"],
+    )
+    steps = train.epochs * (cache.num_views // train.batch)
+    info = StudentInfo(
+        extractor=name,
+        teacher_source=teacher.weights_source,
+        student_source=f"trained:einexus LFD, {steps} steps, seed {seed}",
+        representation=representation,
+        num_bins=lfd["num_bins"],
+        dt_ms=dt_ms,
+        losses=ABLATIONS[losses],
+        stride=student.stride,
+        descriptor_dim=student.descriptor_dim,
+        feat_channels=student.feat_channels,
+        detector_channels=student.detector_channels,
+        stage_channels=student.stage_channels,
+    )
+    run_params = {
+        "extractor": name,
+        "representation": representation,
+        "dt_ms": dt_ms,
+        "losses": losses,
+        "weights_source": teacher.weights_source,
+        "student_source": info.student_source,
+        "threads": torch.get_num_threads(),
+        **params,
+    }
+    tags = {"rule": "lfd", **provenance(params, seed)}
+    checkpoint = out.with_name(out.name + ".ckpt")
+    with job_run("lfd", f"{name}/{out.stem}", run_params, tags, run_id) as run:
+        final = distil(
+            student, cache, sequences, event_input, train, seed, checkpoint, run_params, run.log_steps
+        )
+        run.log_metrics({f"final_{k}": v for k, v in final.items()}, steps)
+        save_student(student, info, out)
+        checkpoint.unlink(missing_ok=True)

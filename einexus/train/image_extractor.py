@@ -1,0 +1,527 @@
+"""Self-supervised training of the SuperPoint and SiLK image extractors on homography-related views.
+
+No official SuperPoint or SiLK weights are available offline, so the workflow trains its own with a
+SiLK-style objective (Gleize et al., ICCV 2023) that needs no labels, only pairs of views of a photograph
+or frame related by a known random homography (``homographies.sample_view_pair``):
+
+(a) **Descriptor loss**: the cosine similarities of every descriptor of view 0 with every descriptor of view
+    1, divided by ``temperature``, are turned into a row softmax (0 -> 1) and a column softmax (1 -> 0), the
+    two factors of the dual softmax; the loss is their cross-entropy at the ground-truth correspondences:
+    each location of view 0 whose warped position falls inside view 1 must pick the descriptor nearest to
+    that position (row term), and likewise from view 1 back through ``H^-1`` (column term). Rounding to the
+    nearest location is not one-to-one, hence one ground truth per direction, averaged. SiLK's descriptors
+    are full resolution, so locations are pixels; SuperPoint's are at 1/8, so locations are cell centres
+    ``8c + 4`` and its correspondences are nearest cells.
+
+(b) **Keypoint loss on matchability**: a location is *matchable* when the descriptor the evaluation would
+    use there finds, by mutual nearest neighbour against the other view's dense descriptors, a location
+    within ``match_tolerance_px`` of its true correspondence. Targets come from detached descriptors; only
+    locations whose correspondence lies inside the other view count (whether a point leaves the view is not
+    a property of the image the detector could learn).
+
+    - SiLK (one logit per pixel): BCE of ``sigmoid(logit)`` against matchability, as in SiLK.
+    - SuperPoint (65-way softmax per 8x8 cell, 64 pixels + dustbin): matchability is decided per *pixel*,
+      with the descriptor ``keypoints.sample_descriptors`` gives a keypoint there (bilinear interpolation
+      of the cell descriptors), against the other view's descriptors interpolated at every pixel. The
+      cell's target distribution is uniform over its matchable pixels, or all mass on the dustbin when it
+      has none, and the loss is the cross-entropy of the softmax against it, over cells whose 64 pixels
+      all have a correspondence. Why this target: detection takes the highest per-pixel softmax
+      probabilities, so the head learns to put a cell's mass on the pixels where a keypoint would be
+      matched correctly, and on the dustbin where no pixel would (flat or repetitive texture), which is
+      what the 65-way head encodes; a cell-level matchability would only say *whether* to fire in a cell,
+      not *where*, and keypoints snapped to cell centres cannot be accurate to a pixel. The dense
+      pixel-by-pixel similarity is computed from the cell similarities through the interpolation weights
+      (``_upsampled_similarity_factors``), so it costs 64-dimensional, not 256-dimensional, products.
+
+Optimisation: AdamW, linear warm-up then cosine decay to zero, batches drawn from a seeded
+``np.random.Generator``, a checkpoint every ``checkpoint_every`` steps and at the end
+(``checkpointing.save_checkpoint``), so an interrupted run resumes bit-identically. The checkpoint's config
+holds the training config, the seed, the image pool's fingerprint, the device and the thread count, so a
+resume under anything else is refused.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import math
+import os
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+from tqdm import tqdm
+
+from einexus.errors import EinexusError
+from einexus.models.checkpoints import ImageExtractor
+from einexus.models.keypoints import sample_descriptors
+from einexus.models.registry import new_image_extractor
+from einexus.train.checkpointing import resume_or_start, save_checkpoint
+from einexus.train.homographies import (
+    HomographyRanges,
+    PhotometricNoise,
+    photometric_noise,
+    sample_view_pair,
+)
+
+TRAINABLE = ("superpoint", "silk")
+SIMILARITY_CHUNK = 1 << 22  # entries of one block of the dense similarity matrix (16 MiB in float32)
+
+StepCallback = Callable[[int, dict[str, float]], None]
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """The resolved training parameters of one architecture (see ``from_config`` for the layout)."""
+
+    steps: int
+    batch: int
+    crop: int
+    lr: float
+    weight_decay: float
+    warmup_steps: int
+    temperature: float
+    keypoint_weight: float
+    match_tolerance_px: float
+    frame_probability: float
+    checkpoint_every: int
+    log_every: int
+    homography: HomographyRanges
+    photometric: PhotometricNoise
+
+    @classmethod
+    def from_config(cls, training: Mapping, extractor: str) -> TrainingConfig:
+        """Shared keys of ``extractors.training`` overridden by its ``<extractor>`` sub-dict."""
+        return cls.from_dict(resolve_training_config(training, extractor))
+
+    @classmethod
+    def from_dict(cls, cfg: Mapping) -> TrainingConfig:
+        return cls(
+            steps=int(cfg["steps"]),
+            batch=int(cfg["batch"]),
+            crop=int(cfg["crop"]),
+            lr=float(cfg["lr"]),
+            weight_decay=float(cfg["weight_decay"]),
+            warmup_steps=int(cfg["warmup_steps"]),
+            temperature=float(cfg["temperature"]),
+            keypoint_weight=float(cfg["keypoint_weight"]),
+            match_tolerance_px=float(cfg["match_tolerance_px"]),
+            frame_probability=float(cfg["frame_probability"]),
+            checkpoint_every=int(cfg["checkpoint_every"]),
+            log_every=int(cfg["log_every"]),
+            homography=HomographyRanges.from_config(cfg["homography"]),
+            photometric=PhotometricNoise.from_config(cfg["photometric"]),
+        )
+
+
+def resolve_training_config(training: Mapping, extractor: str) -> dict:
+    """The flat training config of ``extractor``: shared keys, then the architecture's own overrides."""
+    if extractor not in TRAINABLE:
+        raise EinexusError(
+            f"no self-supervised training for {extractor!r}; trainable: {', '.join(TRAINABLE)}"
+        )
+    shared = {key: value for key, value in training.items() if key not in TRAINABLE}
+    return {**shared, **training[extractor]}
+
+
+# --- training images ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrainingImages:
+    """The grey uint8 images views are cut from: photographs and sequence frames.
+
+    ``draw`` picks a frame with probability ``frame_probability`` (when there are frames and photographs),
+    else a photograph, uniformly within the chosen kind.
+    """
+
+    photos: Sequence[np.ndarray]
+    frames: Sequence[np.ndarray]
+
+    def __post_init__(self) -> None:
+        if not self.photos and not self.frames:
+            raise EinexusError("no training images: give photographs or sequence frames")
+
+    def draw(self, rng: np.random.Generator, frame_probability: float) -> np.ndarray:
+        use_frames = not self.photos or (bool(self.frames) and rng.uniform() < frame_probability)
+        kind = self.frames if use_frames else self.photos
+        return kind[int(rng.integers(len(kind)))]
+
+    def fingerprint(self) -> str:
+        """A short hash of every pixel, so that a resume with other images is refused."""
+        digest = hashlib.sha256()
+        for kind in (self.photos, self.frames):
+            digest.update(str(len(kind)).encode())
+            for image in kind:
+                digest.update(str(image.shape).encode())
+                digest.update(np.ascontiguousarray(image).tobytes())
+        return digest.hexdigest()[:16]
+
+
+def draw_batch(
+    images: TrainingImages, rng: np.random.Generator, config: TrainingConfig
+) -> tuple[Tensor, Tensor, Tensor]:
+    """``(views0, views1, H)``: ``[B, 1, crop, crop]`` float32 views, ``[B, 3, 3]`` float64 ``H`` (0 -> 1)."""
+    views0, views1, homographies = [], [], []
+    for _ in range(config.batch):
+        image = images.draw(rng, config.frame_probability)
+        pair = sample_view_pair(image, config.crop, config.crop, config.homography, rng)
+        views0.append(photometric_noise(pair.view0, rng, config.photometric))
+        views1.append(photometric_noise(pair.view1, rng, config.photometric))
+        homographies.append(pair.H)
+    as_tensor = lambda views: torch.from_numpy(np.stack(views))[:, None]  # noqa: E731
+    return as_tensor(views0), as_tensor(views1), torch.from_numpy(np.stack(homographies))
+
+
+# --- ground-truth correspondences ---------------------------------------------------------------------------
+
+
+def location_centres(height: int, width: int, stride: int, device: torch.device) -> Tensor:
+    """``[h*w, 2]`` (x, y) centres of the ``stride``-cells of an ``height x width`` view, row-major."""
+    rows = torch.arange(height // stride, device=device, dtype=torch.float64) * stride + stride / 2
+    cols = torch.arange(width // stride, device=device, dtype=torch.float64) * stride + stride / 2
+    grid_y, grid_x = torch.meshgrid(rows, cols, indexing="ij")
+    return torch.stack([grid_x.reshape(-1), grid_y.reshape(-1)], dim=-1)
+
+
+def warp_points(points: Tensor, H: Tensor) -> Tensor:
+    """``[N, 2]`` points through ``[B, 3, 3]`` homographies: ``[B, N, 2]`` (float64)."""
+    homogeneous = torch.cat([points, torch.ones_like(points[:, :1])], dim=1)
+    mapped = torch.einsum("bij,nj->bni", H.to(points), homogeneous)
+    return mapped[..., :2] / mapped[..., 2:]
+
+
+def nearest_location(points: Tensor, height: int, width: int, stride: int) -> Tensor:
+    """Row-major index of the ``stride``-cell holding each point of ``[B, N, 2]``; ``-1`` outside the view."""
+    col = torch.floor(points[..., 0] / stride)
+    row = torch.floor(points[..., 1] / stride)
+    w, h = width // stride, height // stride
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    index = (row * w + col).long()
+    return torch.where(inside, index, torch.full_like(index, -1))
+
+
+# --- descriptor loss ----------------------------------------------------------------------------------------
+
+
+def _flat(descriptors: Tensor) -> Tensor:
+    """``[B, D, h, w]`` -> ``[B, h*w, D]`` (row-major locations, as ``location_centres``)."""
+    return descriptors.flatten(2).transpose(1, 2)
+
+
+def _one_way_descriptor_loss(src: Tensor, dst: Tensor, H: Tensor, stride: int, temperature: float) -> Tensor:
+    """Dual-softmax cross-entropy of ``src``'s locations against their partners sampled in ``dst``."""
+    batch, _, h, w = src.shape
+    centres = location_centres(h * stride, w * stride, stride, src.device)
+    warped = warp_points(centres, H)  # [B, N, 2]
+    inside = nearest_location(warped, h * stride, w * stride, stride) >= 0
+    warped = torch.where(inside[..., None], warped, torch.zeros_like(warped)).to(dst.dtype)
+    partners = sample_descriptors(dst, warped, stride)  # [B, N, D], unit norm
+    logits = _flat(src) @ partners.transpose(1, 2) / temperature  # [B, N, N]: anchor i vs partner j
+    pair_ok = inside[:, :, None] & inside[:, None, :]
+    logits = logits.masked_fill(~pair_ok, float("-inf"))
+    diagonal = torch.arange(logits.shape[1], device=src.device)
+    rows = logits.log_softmax(dim=2)[:, diagonal, diagonal]
+    cols = logits.log_softmax(dim=1)[:, diagonal, diagonal]
+    picked = torch.where(inside, rows + cols, torch.zeros_like(rows))
+    return -picked.sum() / (2 * inside.sum().clamp(min=1))
+
+
+def descriptor_loss(desc0: Tensor, desc1: Tensor, H: Tensor, stride: int, temperature: float) -> Tensor:
+    """Dual-softmax cross-entropy at the ground-truth correspondences (module docstring, (a)).
+
+    ``desc0``/``desc1``: ``[B, D, h, w]`` unit descriptors at ``stride``; ``H``: ``[B, 3, 3]`` (0 -> 1). From
+    each view, its locations with a partner inside the other view are the anchors; a partner is the other
+    view's descriptor at the warped position, as ``keypoints.sample_descriptors`` reads it (bilinear between
+    cells, the pixel itself at stride 1). Anchor ``i`` must pick partner ``i`` among all partners (row
+    softmax) and partner ``i`` anchor ``i`` among all anchors (column softmax); the loss averages both
+    cross-entropies over the anchors of both views.
+    """
+    forward = _one_way_descriptor_loss(desc0, desc1, H, stride, temperature)
+    backward = _one_way_descriptor_loss(desc1, desc0, torch.linalg.inv(H), stride, temperature)
+    return 0.5 * (forward + backward)
+
+
+# --- matchability -------------------------------------------------------------------------------------------
+
+
+def interpolation_matrix(height: int, width: int, stride: int, device: torch.device) -> Tensor:
+    """``[H*W, h*w]`` bilinear weights giving each pixel's descriptor from the cell descriptors.
+
+    The weights of ``F.interpolate(bilinear, align_corners=False)`` at scale ``stride``: pixel centre ``p`` is
+    read at coarse coordinate ``p / stride``, edge cells replicated, which is what
+    ``keypoints.sample_descriptors`` does at a keypoint on that pixel.
+    """
+    h, w = height // stride, width // stride
+    eye = torch.eye(h * w, device=device).reshape(h * w, 1, h, w)
+    weights = F.interpolate(eye, scale_factor=stride, mode="bilinear", align_corners=False)
+    return weights.reshape(h * w, height * width).T.contiguous()
+
+
+def _upsampled_similarity_factors(cells0: Tensor, cells1: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
+    """``(X, Y)`` with ``X @ Y.T`` = cosine similarity of the pixel-interpolated descriptors of two views.
+
+    ``cells*``: ``[h*w, D]``; ``weights``: ``interpolation_matrix``. With ``U`` the weights, the pixel
+    descriptors are ``U c`` divided by their norms ``n``, so the similarity is
+    ``diag(1/n0) U (c0 c1^T) U^T diag(1/n1)``: inner products of length ``h*w`` instead of ``D``.
+    """
+    norm0 = (weights @ cells0).norm(dim=1, keepdim=True).clamp(min=1e-12)
+    norm1 = (weights @ cells1).norm(dim=1, keepdim=True).clamp(min=1e-12)
+    return weights @ (cells0 @ cells1.T) / norm0, weights / norm1
+
+
+def candidate_pixels(points: Tensor, height: int, width: int, tolerance: float) -> tuple[Tensor, Tensor]:
+    """``(index, ok)`` ``[N, K]``: the pixels whose centres lie within ``tolerance`` px of each point.
+
+    ``index`` is row-major (0 where not ``ok``); ``ok`` marks real candidates inside the view.
+    """
+    reach = math.ceil(tolerance)
+    steps = torch.arange(-reach, reach + 1, device=points.device, dtype=points.dtype)
+    offsets = torch.stack(torch.meshgrid(steps, steps, indexing="xy"), dim=-1).reshape(1, -1, 2)
+    pixels = torch.floor(points)[:, None, :] + offsets  # [N, K, 2] (col, row)
+    distance = (pixels + 0.5 - points[:, None, :]).norm(dim=-1)
+    inside = (
+        (pixels[..., 0] >= 0) & (pixels[..., 0] < width) & (pixels[..., 1] >= 0) & (pixels[..., 1] < height)
+    )
+    ok = inside & (distance <= tolerance)
+    index = (pixels[..., 1] * width + pixels[..., 0]).long()
+    return torch.where(ok, index, torch.zeros_like(index)), ok
+
+
+def mutual_hits(x: Tensor, y: Tensor, index: Tensor, ok: Tensor) -> Tensor:
+    """``[N, K]``: candidate ``index[i, k]`` is row ``i``'s unique maximum of ``x @ y.T`` and ``i`` attains
+    that column's maximum, i.e. the pair is a mutual nearest neighbour.
+
+    Works by blocks of rows, so the ``[N, M]`` similarity never exists whole, and with maxima rather than
+    argmaxes (several times faster on CPU): candidates are compared with the very values their block
+    holds, so equality is exact. A row whose maximum is tied (identical descriptors, e.g. a saturated
+    region) has no hit: such a pixel cannot be matched reliably.
+    """
+    n, m = x.shape[0], y.shape[0]
+    chunk = max(1, SIMILARITY_CHUNK // max(m, 1))
+    column_max = torch.full((m,), float("-inf"), dtype=x.dtype, device=x.device)
+    values = torch.empty(index.shape, dtype=x.dtype, device=x.device)
+    at_row_max = torch.zeros_like(ok)
+    for start in range(0, n, chunk):
+        rows = slice(start, start + chunk)
+        block = x[rows] @ y.T
+        row_max = block.amax(dim=1, keepdim=True)
+        values[rows] = block.gather(1, index[rows])
+        hit = ok[rows] & (values[rows] == row_max)
+        candidates = torch.nonzero(hit.any(dim=1))[:, 0]
+        unique = (block[candidates] == row_max[candidates]).sum(dim=1) == 1
+        hit[candidates] &= unique[:, None]
+        at_row_max[rows] = hit
+        column_max = torch.maximum(column_max, block.amax(dim=0))
+    return at_row_max & (values == column_max[index])
+
+
+def matchable(
+    desc0: Tensor, desc1: Tensor, H: Tensor, stride: int, height: int, width: int, tolerance: float
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Per-pixel matchability of both views: ``(positive0, valid0, positive1, valid1)``, bool ``[B, H*W]``.
+
+    ``valid``: the pixel's correspondence lies inside the other view. ``positive``: the pixel's descriptor
+    (interpolated, for ``stride > 1``) and one within ``tolerance`` px of its true correspondence, among the
+    other view's dense descriptors, are mutual nearest neighbours. No gradient flows through it.
+    """
+    with torch.no_grad():
+        device = desc0.device
+        centres = location_centres(height, width, 1, device)
+        to1, to0 = warp_points(centres, H), warp_points(centres, torch.linalg.inv(H))
+        valid0 = nearest_location(to1, height, width, 1) >= 0
+        valid1 = nearest_location(to0, height, width, 1) >= 0
+        weights = interpolation_matrix(height, width, stride, device) if stride > 1 else None
+        positive0, positive1 = torch.zeros_like(valid0), torch.zeros_like(valid1)
+        cells0, cells1 = _flat(desc0.float()), _flat(desc1.float())
+        for b in range(desc0.shape[0]):
+            if weights is None:
+                x, y = cells0[b], cells1[b]
+            else:
+                x, y = _upsampled_similarity_factors(cells0[b], cells1[b], weights)
+            index, ok = candidate_pixels(to1[b], height, width, tolerance)
+            hits = mutual_hits(x, y, index, ok & valid0[b, :, None])
+            positive0[b] = hits.any(dim=1)
+            positive1[b, index[hits]] = True
+    return positive0, valid0, positive1, valid1
+
+
+# --- keypoint losses ----------------------------------------------------------------------------------------
+
+
+def silk_keypoint_loss(logits: Tensor, positive: Tensor, valid: Tensor) -> Tensor:
+    """BCE of one logit per pixel (``[B, 1, H, W]``) against matchability, over valid pixels."""
+    flat = logits.flatten(1)
+    loss = F.binary_cross_entropy_with_logits(flat, positive.to(flat.dtype), reduction="none")
+    return (loss * valid).sum() / valid.sum().clamp(min=1)
+
+
+def cell_targets(
+    positive: Tensor, valid: Tensor, height: int, width: int, cell: int
+) -> tuple[Tensor, Tensor]:
+    """``(target [B, cell^2+1, h, w], cell_valid [B, h, w])`` for SuperPoint's 65-way head.
+
+    Channel ``c < cell^2`` is pixel ``(c // cell, c % cell)`` of the cell, as in ``scores.logits_to_scores``;
+    the target is uniform over the cell's matchable pixels, or 1 on the dustbin (last channel) if none is.
+    A cell counts only if all its pixels are valid.
+    """
+    b = positive.shape[0]
+    pos = F.pixel_unshuffle(positive.reshape(b, 1, height, width).float(), cell)
+    count = pos.sum(dim=1, keepdim=True)
+    dustbin = (count == 0).float()
+    target = torch.cat([pos / count.clamp(min=1), dustbin], dim=1)
+    cell_valid = F.pixel_unshuffle(valid.reshape(b, 1, height, width).float(), cell).amin(dim=1) > 0
+    return target, cell_valid
+
+
+def superpoint_keypoint_loss(logits: Tensor, target: Tensor, cell_valid: Tensor) -> Tensor:
+    """Cross-entropy of the 65-way softmax against ``cell_targets``, over valid cells."""
+    loss = -(target * logits.log_softmax(dim=1)).sum(dim=1)
+    return (loss * cell_valid).sum() / cell_valid.sum().clamp(min=1)
+
+
+def training_loss(
+    model: ImageExtractor, views0: Tensor, views1: Tensor, H: Tensor, config: TrainingConfig
+) -> tuple[Tensor, dict[str, float]]:
+    """Total loss ``descriptor + keypoint_weight * keypoint`` of one batch, and its parts for logging."""
+    batch, _, height, width = views0.shape
+    out = model(torch.cat([views0, views1]))
+    desc0, desc1 = out["descriptors"][:batch], out["descriptors"][batch:]
+    desc = descriptor_loss(desc0, desc1, H, model.stride, config.temperature)
+    pos0, valid0, pos1, valid1 = matchable(
+        desc0, desc1, H, model.stride, height, width, config.match_tolerance_px
+    )
+    logits = out["score_logits"]
+    if model.stride == 1:
+        keypoint = 0.5 * (
+            silk_keypoint_loss(logits[:batch], pos0, valid0)
+            + silk_keypoint_loss(logits[batch:], pos1, valid1)
+        )
+    else:
+        target, cell_valid = cell_targets(
+            torch.cat([pos0, pos1]), torch.cat([valid0, valid1]), height, width, model.stride
+        )
+        keypoint = superpoint_keypoint_loss(logits, target, cell_valid)
+    total = desc + config.keypoint_weight * keypoint
+    valid = torch.cat([valid0, valid1])
+    positive_rate = torch.cat([pos0, pos1]).sum() / valid.sum().clamp(min=1)
+    parts = {
+        "loss": total.item(),
+        "descriptor_loss": desc.item(),
+        "keypoint_loss": keypoint.item(),
+        "matchable_fraction": positive_rate.item(),
+    }
+    return total, parts
+
+
+# --- loop ---------------------------------------------------------------------------------------------------
+
+
+def warmup_cosine(warmup_steps: int, total_steps: int) -> Callable[[int], float]:
+    """LR factor after ``k`` scheduler steps: linear warm-up to 1, then cosine decay to 0 at the end."""
+
+    def factor(k: int) -> float:
+        if k < warmup_steps:
+            return (k + 1) / warmup_steps
+        progress = (k - warmup_steps) / max(1, total_steps - warmup_steps)
+        return 0.5 * (1.0 + math.cos(math.pi * min(progress, 1.0)))
+
+    return factor
+
+
+@contextlib.contextmanager
+def deterministic_algorithms() -> Iterator[None]:
+    """Deterministic kernels for the duration of training (warn, not fail, where none exists)."""
+    previous = (
+        torch.are_deterministic_algorithms_enabled(),
+        torch.is_deterministic_algorithms_warn_only_enabled(),
+    )
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(previous[0], warn_only=previous[1])
+
+
+def initial_model(extractor: str, seed: int) -> ImageExtractor:
+    """The seeded random initialisation training starts from (global torch RNG left untouched)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return new_image_extractor(extractor)
+
+
+def trained_label(config: TrainingConfig, seed: int) -> str:
+    """The ``weights_source`` of a model trained here."""
+    return f"trained:einexus self-supervised homographic, {config.steps} steps, seed {seed}"
+
+
+def train_image_extractor(
+    extractor: str,
+    images: TrainingImages,
+    training: Mapping,
+    seed: int,
+    checkpoint: str | Path,
+    *,
+    device: str | torch.device = "cpu",
+    on_log: StepCallback | None = None,
+    run_id: str | None = None,
+) -> ImageExtractor:
+    """Train ``extractor`` from its seeded initialisation (or resume ``checkpoint``); return it in eval mode.
+
+    ``training`` is the ``extractors.training`` config section. ``on_log(step, metrics)`` receives the mean
+    losses of the last ``log_every`` steps (and of the remainder at the end), e.g. to log them to MLflow.
+    The model's ``weights_source`` is set by ``trained_label``.
+    """
+    flat = resolve_training_config(training, extractor)
+    config = TrainingConfig.from_dict(flat)
+    device = torch.device(device)
+    model = initial_model(extractor, seed).to(device)
+    if config.crop % model.stride:
+        raise EinexusError(
+            f"{extractor}: training crop {config.crop} must be a multiple of its stride {model.stride}"
+        )
+    resume_config = {
+        "extractor": extractor,
+        "seed": seed,
+        "training": flat,
+        "images": images.fingerprint(),
+        "device": device.type,
+        "threads": torch.get_num_threads(),
+    }
+    model.train()
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, warmup_cosine(config.warmup_steps, config.steps))
+    rng = np.random.default_rng([seed, 0])
+    start = resume_or_start(checkpoint, model, optimizer, scheduler, resume_config, rng)
+    window: list[dict[str, float]] = []
+    progress = tqdm(
+        range(start + 1, config.steps + 1),
+        initial=start,
+        total=config.steps,
+        desc=f"train {extractor}",
+        mininterval=float(os.environ.get("TQDM_MININTERVAL", 10)),
+    )
+    with deterministic_algorithms(), progress:
+        for step in progress:
+            views0, views1, H = (t.to(device) for t in draw_batch(images, rng, config))
+            loss, parts = training_loss(model, views0, views1, H, config)
+            window.append({**parts, "lr": optimizer.param_groups[0]["lr"]})
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            scheduler.step()
+            if step % config.checkpoint_every == 0 or step == config.steps:
+                save_checkpoint(checkpoint, model, optimizer, scheduler, resume_config, 0, step, rng, run_id)
+            if step % config.log_every == 0 or step == config.steps:
+                means = {key: float(np.mean([w[key] for w in window])) for key in window[0]}
+                progress.set_postfix(loss=f"{means['loss']:.3f}", refresh=False)
+                if on_log is not None:
+                    on_log(step, means)
+                window.clear()
+    model.eval()
+    model.weights_source = trained_label(config, seed)
+    return model

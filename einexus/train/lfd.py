@@ -1,0 +1,205 @@
+"""Local Feature Distillation: train the event student E_E on cached views of its frozen teacher E_I.
+
+Each step draws ``batch`` views, feeds the student their warped event tensors and minimises the enabled LFD
+terms (``train.losses``) against the cached teacher outputs; the loss mask is the view's event mask (pixels
+that saw at least one event). The view order of epoch ``e`` is a permutation seeded by ``(seed, e)``, so a
+resumed run draws exactly the batches the interrupted one would have. AdamW with a cosine schedule over all
+steps. After each epoch the student is validated on the held-out full frames: Repeatability@1 and VDA@1
+against the teacher's keypoints on the image, the paper's similarity measures.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from einexus.data.sequence import Sequence
+from einexus.errors import EinexusError
+from einexus.evaluate.metrics import descriptor_angle_deg, nearest_neighbour_pairs, repeatability
+from einexus.events import event_mask, represent
+from einexus.features import extract_features
+from einexus.models.event_extractor import EventExtractor
+from einexus.train.checkpointing import resume_or_start, save_checkpoint
+from einexus.train.lfd_data import TeacherCache
+from einexus.train.losses import lfd_loss
+from einexus.train.views import warp_mask, warp_tensor
+
+
+@dataclass(frozen=True)
+class EventInput:
+    """How the student sees events: representation, channels and window length."""
+
+    representation: str
+    num_bins: int
+    dt_ms: int
+    mask_quirk: bool = False
+
+    def tensor_and_mask(self, seq: Sequence, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Full-frame ``(C, H, W)`` tensor and ``(H, W)`` event mask of the window ``[t - Δt, t)``."""
+        window = (t - self.dt_ms / 1000.0, t)
+        ev = seq.events_between(*window)
+        tensor = represent(
+            self.representation, ev.x, ev.y, ev.t, ev.p, self.num_bins, seq.height, seq.width, t_range=window
+        )
+        return tensor, event_mask(ev.x, ev.y, seq.height, seq.width, authors_quirk=self.mask_quirk)
+
+
+@dataclass(frozen=True)
+class TrainParams:
+    losses: tuple[str, ...]
+    epochs: int
+    batch: int
+    lr: float
+    weight_decay: float
+    checkpoint_every: int
+    k: int
+    border: int
+    nms_radius: int
+
+
+def view_inputs(
+    cache: TeacherCache, sequences: list[Sequence], event_input: EventInput
+) -> tuple[np.ndarray, np.ndarray]:
+    """Student inputs (float16 ``[V, C, c, c]``) and loss masks (bool ``[V, 1, c, c]``) of every cached view.
+
+    The representation is built once per frame on the full frame and warped into each of its views.
+    """
+    n, c = cache.num_views, cache.crop
+    inputs = np.zeros((n, event_input.num_bins, c, c), dtype=np.float16)
+    masks = np.zeros((n, 1, c, c), dtype=bool)
+    frames: dict[tuple[int, int], list[int]] = {}
+    for v, key in enumerate(zip(cache.view_sequence.tolist(), cache.view_image_index.tolist(), strict=True)):
+        frames.setdefault(key, []).append(v)
+    for (s, i), views in tqdm(frames.items(), desc="event views", unit="frame"):
+        tensor, mask = event_input.tensor_and_mask(sequences[s], float(sequences[s].image_t[i]))
+        for v in views:
+            inputs[v] = warp_tensor(tensor, cache.affine[v], c)
+            masks[v, 0] = warp_mask(mask, cache.affine[v], c)
+    return inputs, masks
+
+
+def validate(
+    student: EventExtractor,
+    cache: TeacherCache,
+    sequences: list[Sequence],
+    event_input: EventInput,
+    params: TrainParams,
+) -> dict[str, float]:
+    """Mean Repeatability@1 and VDA@1 of the student on events vs. the teacher on images (val frames)."""
+    if len(cache.val_features) == 0:
+        return {}
+    student.eval()
+    reps, vdas = [], []
+    for s, i, teacher in zip(cache.val_sequence, cache.val_image_index, cache.val_features, strict=True):
+        seq = sequences[int(s)]
+        tensor, mask = event_input.tensor_and_mask(seq, float(seq.image_t[int(i)]))
+        with torch.inference_mode():
+            out = student(torch.from_numpy(tensor)[None])
+        ours = extract_features(
+            out, student.stride, params.k, params.border, params.nms_radius, mask=torch.from_numpy(mask)
+        )
+        reps.append(repeatability(ours.keypoints, teacher.keypoints, 1.0))
+        a, b = nearest_neighbour_pairs(ours.keypoints, teacher.keypoints, 1.0)
+        if len(a):
+            vdas.append(descriptor_angle_deg(ours.descriptors[a], teacher.descriptors[b]))
+    student.train()
+    return {"val_repeatability@1": float(np.mean(reps)), "val_vda@1": float(np.mean(vdas)) if vdas else 180.0}
+
+
+def train_student(
+    student: EventExtractor,
+    cache: TeacherCache,
+    inputs: np.ndarray,
+    masks: np.ndarray,
+    params: TrainParams,
+    seed: int,
+    checkpoint: Path,
+    config: dict,
+    log: Callable[[list[tuple[int, dict[str, float]]]], None],
+    validate_epoch: Callable[[], dict[str, float]],
+) -> dict[str, float]:
+    """Run (or resume) the distillation; ``log([(step, metrics), ...])`` gets losses and epoch validations.
+
+    Returns the last step's losses and the last validation.
+    """
+    num_views = len(inputs)
+    if num_views < params.batch:
+        raise EinexusError(f"{num_views} cached views are fewer than one batch of {params.batch}")
+    steps_per_epoch = num_views // params.batch
+    total = params.epochs * steps_per_epoch
+    optimizer = torch.optim.AdamW(student.parameters(), lr=params.lr, weight_decay=params.weight_decay)
+    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=total)
+    start = resume_or_start(checkpoint, student, optimizer, scheduler, config, None)
+    student.train()
+    last: dict[str, float] = {}
+    val: dict[str, float] = {}
+    pending: list[tuple[int, dict[str, float]]] = []
+    progress = tqdm(range(start, total), desc=f"LFD {student.name}", unit="step", initial=start, total=total)
+    for step in progress:
+        epoch, position = divmod(step, steps_per_epoch)
+        order = np.random.default_rng([seed, epoch]).permutation(num_views)
+        index = np.sort(order[position * params.batch : (position + 1) * params.batch])
+        target = {
+            key: torch.from_numpy(value[index].astype(np.float32)) for key, value in cache.targets.items()
+        }
+        out = student(torch.from_numpy(inputs[index].astype(np.float32)))
+        loss, parts = lfd_loss(out, target, torch.from_numpy(masks[index]), enabled=params.losses)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        scheduler.step()
+        last = {"loss": float(loss.detach()), **{f"loss_{k}": float(v.detach()) for k, v in parts.items()}}
+        pending.append((step + 1, {**last, "lr": scheduler.get_last_lr()[0]}))
+        epoch_done = (step + 1) % steps_per_epoch == 0
+        if epoch_done:
+            val = validate_epoch()
+            pending.append((epoch + 1, {**val, "epoch": epoch + 1}))
+        if epoch_done or (step + 1) % params.checkpoint_every == 0:
+            save_checkpoint(checkpoint, student, optimizer, scheduler, config, epoch, step + 1, None, None)
+            log(pending)  # what is logged is what a resumed run will not repeat
+            pending = []
+    return {**last, **(val or validate_epoch())}
+
+
+def distil(
+    student: EventExtractor,
+    cache: TeacherCache,
+    sequence_paths: list[Path],
+    event_input: EventInput,
+    params: TrainParams,
+    seed: int,
+    checkpoint: Path,
+    config: dict,
+    log: Callable[[list[tuple[int, dict[str, float]]]], None],
+) -> dict[str, float]:
+    """Build the views' event inputs from the training sequences, then train (``train_student``).
+
+    ``sequence_paths`` must be the sequences the cache was cut from, in the same order.
+    """
+    if [Path(p).name for p in sequence_paths] != [Path(p).name for p in cache.sequences]:
+        raise EinexusError(
+            f"the teacher cache was built from {', '.join(cache.sequences)}, not from "
+            f"{', '.join(map(str, sequence_paths))}"
+        )
+    with contextlib.ExitStack() as stack:
+        sequences = [stack.enter_context(Sequence.open(p)) for p in sequence_paths]
+        inputs, masks = view_inputs(cache, sequences, event_input)
+        log([(0, {"event_pixel_fraction": float(masks.mean())})])
+        return train_student(
+            student,
+            cache,
+            inputs,
+            masks,
+            params,
+            seed,
+            checkpoint,
+            {**config, "train": asdict(params), "input": asdict(event_input)},
+            log,
+            lambda: validate(student, cache, sequences, event_input, params),
+        )

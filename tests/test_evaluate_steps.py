@@ -1,0 +1,298 @@
+"""The evaluation steps end to end on a tiny sequence with randomly initialised models."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+mlflow = pytest.importorskip("mlflow")
+
+from tiny_sequences import EVENTS_FROM, FRAME_T, write_tiny_sequence  # noqa: E402
+
+from einexus import tracking  # noqa: E402
+from einexus.benchmark import POSE_COLUMNS, write_pairs  # noqa: E402
+from einexus.data.sequence import Sequence  # noqa: E402
+from einexus.errors import DataError, EinexusError  # noqa: E402
+from einexus.evaluate import pose, similarity  # noqa: E402
+from einexus.evaluate.summary import SUMMARY_COLUMNS  # noqa: E402
+from einexus.geometry import relative_pose  # noqa: E402
+from einexus.models.event_extractor import EventExtractor  # noqa: E402
+from einexus.models.registry import new_image_extractor, save_image_extractor  # noqa: E402
+from einexus.models.student_io import StudentInfo, save_student  # noqa: E402
+from einexus.steps import evaluate as steps  # noqa: E402
+
+torch.set_num_threads(1)
+
+NUM_BINS = 3
+
+
+def params(num_frames: int = 6, count_failures: bool = False) -> dict:
+    return {
+        "seed": 0,
+        "einexus_version": "test",
+        "evaluation": {
+            "k": 64,
+            "border": 4,
+            "nms_radius": 4,
+            "matcher": {"dual_softmax": True, "temperature": 0.1, "threshold": 0.0},
+            "min_matches": 5,
+            "count_failures": count_failures,
+            "event_mask_quirk": False,
+            "similarity": {"num_frames": num_frames, "infer_dt_ms": [50, 100, 200]},
+        },
+    }
+
+
+def write_pairs_file(path: Path, seqs: list[Path]) -> Path:
+    rows = []
+    for p in seqs:
+        with Sequence.open(p) as seq:
+            for i, j in [(1, 4), (3, 6), (3, 8), (5, 9), (7, 10), (7, 11)]:  # frame 1: window before events
+                T = relative_pose(seq.T_w_c[i], seq.T_w_c[j])
+                row = {
+                    "sequence": p.stem,
+                    "view0": i,
+                    "view1": j,
+                    "event_t": seq.image_t[i],
+                    "image_t": seq.image_t[j],
+                    "image0_index": i,
+                    "image1_index": j,
+                    "overlap": 0.5,
+                }
+                rows.append(row | dict(zip(POSE_COLUMNS, T.ravel().tolist(), strict=True)))
+    write_pairs(pd.DataFrame(rows), path, {"rule": "test"})
+    return path
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    root = tmp_path_factory.mktemp("evaluate")
+    previous = mlflow.get_tracking_uri()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{root / 'mlflow.db'}")
+        mp.setenv("TQDM_MININTERVAL", "0")
+        mp.chdir(root)
+        tracking.init_tracking(root / "artifacts", stages=("evaluate",))
+        torch.manual_seed(0)
+        teacher = new_image_extractor("superpoint")
+        teacher.weights_source = "test:superpoint"
+        save_image_extractor(teacher, "superpoint", root / "superpoint.pt")
+        student = EventExtractor.for_teacher(
+            teacher, in_channels=NUM_BINS, stage_channels=(8, 8, 16), detector_channels=16
+        )
+        info = StudentInfo(
+            extractor="superpoint",
+            teacher_source="test:superpoint",
+            student_source="trained:unit test",
+            representation="voxel",
+            num_bins=NUM_BINS,
+            dt_ms=100,
+            losses=("feats", "score", "desc"),
+            stride=student.stride,
+            descriptor_dim=student.descriptor_dim,
+            feat_channels=student.feat_channels,
+            detector_channels=16,
+            stage_channels=(8, 8, 16),
+        )
+        save_student(student, info, root / "student.pt")
+        seqs = [write_tiny_sequence(root / f"seq_{k}.h5", f"seq_{k}", s) for s, k in enumerate("ab")]
+        pairs = write_pairs_file(root / "pairs.csv", seqs)
+        yield {"root": root, "seqs": seqs, "pairs": pairs, "info": info}
+    mlflow.set_tracking_uri(previous)
+
+
+def outputs(root: Path, tag: str) -> dict[str, Path]:
+    return {
+        k: root / tag / f"{k}.{ext}" for k, ext in (("out", "csv"), ("summary", "csv"), ("run_id", "txt"))
+    }
+
+
+def check_run(o: dict[str, Path], task: str) -> tuple[pd.DataFrame, pd.Series, mlflow.entities.Run]:
+    items = pd.read_csv(o["out"])
+    summary = pd.read_csv(o["summary"], keep_default_na=False)
+    assert list(summary.columns) == SUMMARY_COLUMNS[task] and len(summary) == 1
+    s = summary.iloc[0]
+    run_id = o["run_id"].read_text().strip()
+    assert s["run_id"] == run_id and s["dataset"] == "mvsec" and s["task"] == task
+    assert s["num_items"] == len(items) and s["num_ok"] == (items["status"] == "ok").sum()
+    run = mlflow.MlflowClient().get_run(run_id)
+    assert run.info.status == "FINISHED" and run.data.tags["stage"] == "evaluate"
+    assert run.data.params["dataset"] == "mvsec" and run.data.params["task"] == task
+    assert run.data.params["evaluation.k"] == "64"
+    assert run.data.metrics["num_items"] == len(items)
+    names = sorted(a.path for a in mlflow.MlflowClient().list_artifacts(run_id))
+    assert names == sorted([o["out"].name, o["summary"].name])
+    assert not list(o["out"].parent.glob(".*.tmp"))
+    return items, s, run
+
+
+def test_rpe_ours_end_to_end(setup):
+    o = outputs(setup["root"], "rpe_ours")
+    steps.rpe_step(
+        params(), "Ours", setup["root"] / "superpoint.pt", setup["root"] / "student.pt", setup["pairs"],
+        setup["seqs"], 50, o["out"], o["summary"], o["run_id"],
+    )  # fmt: skip
+    items, s, run = check_run(o, "rpe")
+    assert list(items.columns) == steps.PAIR_COLUMNS + pose.METRIC_COLUMNS and len(items) == 12
+    first = items[items["view0"] == 1]
+    assert (first["status"] == "no_events").all() and np.isinf(first["pose_error"]).all()
+    rest = items[items["view0"] != 1]
+    assert (rest["num_events"] > 0).all() and set(rest["status"]) <= {
+        "ok", "no_keypoints", "too_few_matches", "ransac_failed",
+    }  # fmt: skip
+    assert "no_events:2" in s["failures"] and s["count_failures"] == False  # noqa: E712
+    assert (s["extractor"], s["method"], s["matcher"]) == ("superpoint", "Ours", "MNN")
+    assert (s["representation"], s["train_dt_ms"], s["infer_dt_ms"]) == ("voxel", 100, 50)
+    assert (s["losses"], s["teacher_source"], s["student_source"]) == (
+        "feats+score+desc", "test:superpoint", "trained:unit test",
+    )  # fmt: skip
+    p = run.data.params
+    assert (p["method"], p["dt_ms"], p["infer_dt_ms"], p["losses"]) == (
+        "Ours",
+        "100",
+        "50",
+        "feats+score+desc",
+    )
+    assert p["weights_source"] == "test:superpoint" and p["representation"] == "voxel"
+
+
+def test_rpe_teacher_on_events_and_image_image(setup):
+    root = setup["root"]
+    o = outputs(root, "rpe_teacher")
+    steps.rpe_step(
+        params(count_failures=True), "Teacher on events", root / "superpoint.pt", None, setup["pairs"],
+        setup["seqs"], 100, o["out"], o["summary"], o["run_id"],
+    )  # fmt: skip
+    items, s, run = check_run(o, "rpe")
+    assert (s["representation"], s["train_dt_ms"], s["losses"], s["student_source"]) == (
+        "count_image",
+        "",
+        "",
+        "",
+    )
+    assert s["count_failures"] == True and run.data.params["dt_ms"] == "none"  # noqa: E712
+    assert (items.loc[items["view0"] == 1, "status"] == "no_events").all()
+
+    o = outputs(root, "rpe_image")
+    steps.rpe_step(
+        params(), "Image-Image", root / "superpoint.pt", None, setup["pairs"], setup["seqs"], 100,
+        o["out"], o["summary"], o["run_id"],
+    )  # fmt: skip
+    items, s, run = check_run(o, "rpe")
+    assert "no_events" not in set(items["status"]) and items["num_events"].isna().all()
+    assert (items["num_kpts0"] > 0).all() and s["infer_dt_ms"] == "" and s["representation"] == ""
+    assert run.data.params["infer_dt_ms"] == "none"
+
+
+def test_similarity_end_to_end_with_the_same_frames_for_every_dt(setup):
+    root = setup["root"]
+    tables = {}
+    for dt in (50, 200):
+        o = outputs(root, f"sim_ours_{dt}")
+        steps.similarity_step(
+            params(num_frames=6), "Ours", root / "superpoint.pt", root / "student.pt", setup["seqs"], dt,
+            o["out"], o["summary"], o["run_id"],
+        )  # fmt: skip
+        items, s, _ = check_run(o, "similarity")
+        assert list(items.columns) == steps.FRAME_COLUMNS + similarity.METRIC_COLUMNS
+        assert len(items) == 6 and s["infer_dt_ms"] == dt
+        tables[dt] = items
+    cols = ["sequence", "image_index"]
+    pd.testing.assert_frame_equal(tables[50][cols], tables[200][cols])
+    # the largest configured dt (200 ms) fits after the first event (1.25 s): frames from 1.5 s on
+    assert (tables[50]["image_t"] >= EVENTS_FROM + 0.2 - 1e-9).all()
+    assert set(tables[50]["sequence"]) == {"seq_a", "seq_b"}
+    assert (tables[200]["num_events"] > tables[50]["num_events"]).all()
+
+    o = outputs(root, "sim_teacher")
+    steps.similarity_step(
+        params(num_frames=3), "Teacher on events", root / "superpoint.pt", None, setup["seqs"], 100,
+        o["out"], o["summary"], o["run_id"],
+    )  # fmt: skip
+    items, s, _ = check_run(o, "similarity")
+    assert len(items) == 3 and s["method"] == "Teacher on events"
+    ok = items[items["status"] == "ok"]
+    assert (ok["repeatability@3"] >= ok["repeatability@1"]).all()
+
+
+def test_select_frames_is_even_and_deterministic(setup):
+    with Sequence.open(setup["seqs"][0]) as a, Sequence.open(setup["seqs"][1]) as b:
+        seqs = {"seq_a": a, "seq_b": b}
+        frames = steps.select_frames(seqs, 4, 0.2)
+        assert frames == steps.select_frames(seqs, 4, 0.2)
+        eligible = [i for i, t in enumerate(FRAME_T) if t - 0.2 >= a.first_event_t]
+        pool = [("seq_a", i) for i in eligible] + [("seq_b", i) for i in eligible]
+        assert frames[0] == pool[0] and frames[-1] == pool[-1] and len(set(frames)) == 4
+        assert len(steps.select_frames(seqs, 100, 0.2)) == len(pool)
+        assert steps.select_frames(seqs, 4, 10.0) == []
+
+
+def test_feature_cache_computes_once_and_forgets_after_the_last_use():
+    calls = Counter()
+
+    def compute(key):
+        calls[key] += 1
+        return key * 10
+
+    cache = steps.FeatureCache(Counter(["a", "a", "b", "a"]))
+    assert [cache.get(k, lambda k=k: compute(k)) for k in ["a", "b", "a"]] == ["a" * 10, "b" * 10, "a" * 10]
+    assert len(cache) == 1  # "b" is done, "a" has one use left
+    assert cache.get("a", lambda: compute("a")) == "a" * 10 and len(cache) == 0
+    assert calls == {"a": 1, "b": 1}
+
+
+def test_bad_calls_are_one_line_errors(setup, tmp_path):
+    root = setup["root"]
+    o = outputs(tmp_path, "bad")
+    ext, stu = root / "superpoint.pt", root / "student.pt"
+    with pytest.raises(EinexusError, match="unknown method"):
+        steps.similarity_step(params(), "Image-Image", ext, None, setup["seqs"], 50, *o.values())
+    with pytest.raises(EinexusError, match="needs a student file"):
+        steps.rpe_step(params(), "Ours", ext, None, setup["pairs"], setup["seqs"], 50, *o.values())
+    with pytest.raises(EinexusError, match="takes no student file"):
+        steps.rpe_step(
+            params(), "Teacher on events", ext, stu, setup["pairs"], setup["seqs"], 50, *o.values()
+        )
+    other = new_image_extractor("superpoint")
+    other.weights_source = "official:other.pth"
+    save_image_extractor(other, "superpoint", tmp_path / "other.pt")
+    with pytest.raises(DataError, match="distilled from teacher weights"):
+        steps.rpe_step(
+            params(), "Ours", tmp_path / "other.pt", stu, setup["pairs"], setup["seqs"], 50, *o.values()
+        )
+    with pytest.raises(DataError, match="not among the test sequence files"):
+        steps.rpe_step(params(), "Image-Image", ext, None, setup["pairs"], setup["seqs"][:1], 50, *o.values())
+    assert not any(p.exists() for p in o.values())
+
+
+def test_rpe_computes_each_frame_and_window_once(setup, monkeypatch):
+    root = setup["root"]
+    calls: Counter = Counter()
+
+    def counting(name, fn):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return fn(*args, **kwargs)
+
+        return wrapper
+
+    monkeypatch.setattr(steps, "image_features", counting("image", steps.image_features))
+    monkeypatch.setattr(steps, "student_event_features", counting("events", steps.student_event_features))
+    o = outputs(root, "rpe_count")
+    steps.rpe_step(
+        params(), "Ours", root / "superpoint.pt", root / "student.pt", setup["pairs"], setup["seqs"], 50,
+        o["out"], o["summary"], o["run_id"],
+    )  # fmt: skip
+    # per sequence: images 4, 6, 8, 9, 10, 11 and event windows at frames 1, 3, 5, 7 (1 is empty)
+    assert calls == {"image": 12, "events": 8}
+    calls.clear()
+    steps.rpe_step(
+        params(), "Image-Image", root / "superpoint.pt", None, setup["pairs"], setup["seqs"], 50,
+        o["out"], o["summary"], o["run_id"],
+    )  # fmt: skip
+    assert calls == {"image": 20}  # frames 1, 3, 5, 7 and 4, 6, 8, 9, 10, 11 of each sequence

@@ -1,0 +1,296 @@
+"""Self-supervised image-extractor training: homographies, the SiLK-style losses, a tiny training that
+learns, bit-identical resumption, and the extractors step end to end on a tiny config."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from einexus.errors import DataError
+from einexus.models.keypoints import sample_descriptors
+from einexus.train import image_extractor as ie
+from einexus.train.homographies import (
+    HomographyRanges,
+    PhotometricNoise,
+    centred_views,
+    photometric_noise,
+    place_views,
+    sample_homography,
+    sample_view_pair,
+    warp_view,
+)
+
+RANGES = HomographyRanges(max_rotation_deg=30.0, scale=(0.8, 1.25), max_perspective=0.1, max_translation=0.1)
+NONE = HomographyRanges(max_rotation_deg=0.0, scale=(1.0, 1.0), max_perspective=0.0, max_translation=0.0)
+
+TINY = {
+    "superpoint": {"steps": 6, "batch": 2, "crop": 32, "lr": 1.0e-3},
+    "silk": {"steps": 6, "batch": 2, "crop": 16, "lr": 1.0e-3},
+    "weight_decay": 1.0e-4,
+    "warmup_steps": 2,
+    "temperature": 0.05,
+    "keypoint_weight": 1.0,
+    "match_tolerance_px": 1.0,
+    "frame_probability": 0.5,
+    "checkpoint_every": 2,
+    "log_every": 1,
+    "homography": {"max_rotation_deg": 20.0, "scale": [0.9, 1.1], "max_perspective": 0.05, "max_translation": 0.05},
+    "photometric": {"brightness": 0.05, "contrast": 0.1, "noise_std": 0.01},
+}
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def texture(seed: int, size: tuple[int, int] = (96, 128)) -> np.ndarray:
+    """A smooth random uint8 texture (blurred noise), so that bilinear warps are accurate."""
+    rng = np.random.default_rng(seed)
+    noise = torch.from_numpy(rng.uniform(0, 1, size=(1, 1, *size)).astype(np.float32))
+    smooth = F.avg_pool2d(F.avg_pool2d(noise, 5, 1, 2, count_include_pad=False), 5, 1, 2, count_include_pad=False)
+    smooth = (smooth - smooth.min()) / (smooth.max() - smooth.min())
+    return (smooth[0, 0].numpy() * 255).round().astype(np.uint8)
+
+
+def apply(H: np.ndarray, points: np.ndarray) -> np.ndarray:
+    h = np.c_[points, np.ones(len(points))] @ H.T
+    return h[:, :2] / h[:, 2:]
+
+
+# --- homographies -------------------------------------------------------------------------------------------
+
+
+def test_sample_homography_is_seeded_and_within_ranges():
+    a = [sample_homography(np.random.default_rng(7), 64, 96, RANGES) for _ in range(2)]
+    assert np.array_equal(a[0], a[1])
+    assert not np.array_equal(a[0], sample_homography(np.random.default_rng(8), 64, 96, RANGES))
+    rng = np.random.default_rng(0)
+    centre = np.array([[48.0, 32.0]])
+    for _ in range(200):
+        H = sample_homography(rng, 64, 96, RANGES)
+        shift = apply(H, centre)[0] - centre[0]
+        assert abs(shift[0]) <= 0.1 * 96 + 1e-9 and abs(shift[1]) <= 0.1 * 64 + 1e-9
+        # at the centre the perspective term has no first-order effect: the Jacobian is scale * rotation
+        eps = 1e-4
+        J = (apply(H, centre + [[eps, 0.0], [0.0, eps]]) - apply(H, centre)) / eps
+        scale = math.sqrt(abs(np.linalg.det(J)))
+        assert 0.8 - 1e-3 <= scale <= 1.25 + 1e-3
+        angle = math.degrees(math.atan2(J[1, 0], J[0, 0]))
+        assert abs(angle) <= 30.0 + 0.1
+    assert np.allclose(sample_homography(rng, 64, 96, NONE), np.eye(3))
+
+
+def test_place_views_keeps_both_footprints_inside_the_image():
+    rng = np.random.default_rng(1)
+    corners = np.array([[0.0, 0.0], [48.0, 0.0], [0.0, 40.0], [48.0, 40.0]])
+    for _ in range(100):
+        H = sample_homography(rng, 40, 48, RANGES)
+        T0 = place_views(H, 40, 48, (120, 100), rng)
+        assert T0 is not None
+        for T in (T0, T0 @ np.linalg.inv(H)):
+            p = apply(T, corners)
+            assert (p >= -1e-9).all() and (p[:, 0] <= 100 + 1e-9).all() and (p[:, 1] <= 120 + 1e-9).all()
+    H = sample_homography(rng, 40, 48, RANGES)
+    assert place_views(H, 40, 48, (40, 48), rng) is None or np.allclose(H[:2, :2], np.eye(2))
+    T = centred_views(np.eye(3), 40, 48, (60, 80))
+    assert np.allclose(apply(T, np.array([[24.0, 20.0]])), [[40.0, 30.0]])
+
+
+def test_view_pair_content_agrees_through_H():
+    image = texture(3, (160, 200))
+    pair = sample_view_pair(image, 48, 64, RANGES, np.random.default_rng(5))
+    assert pair.view0.shape == pair.view1.shape == (48, 64) and pair.view0.dtype == np.float32
+    yy, xx = np.mgrid[8:40, 8:56]
+    p0 = np.c_[xx.ravel(), yy.ravel()] + 0.5
+    p1 = apply(pair.H, p0)
+    inside = (p1[:, 0] > 1) & (p1[:, 0] < 63) & (p1[:, 1] > 1) & (p1[:, 1] < 47)
+    # read view 1 at the warped pixel centres with OpenCV's own bilinear lookup
+    lookup = warp_view(pair.view1, np.eye(3), 48, 64)  # identity warp: the view itself
+    assert np.allclose(lookup, pair.view1, atol=1e-6)
+    cols, rows = p1[inside, 0] - 0.5, p1[inside, 1] - 0.5
+    c0, r0 = np.floor(cols).astype(int), np.floor(rows).astype(int)
+    fc, fr = cols - c0, rows - r0
+    v = pair.view1
+    sampled = (
+        v[r0, c0] * (1 - fc) * (1 - fr)
+        + v[r0, c0 + 1] * fc * (1 - fr)
+        + v[r0 + 1, c0] * (1 - fc) * fr
+        + v[r0 + 1, c0 + 1] * fc * fr
+    )
+    ref = pair.view0[yy.ravel()[inside], xx.ravel()[inside]]
+    error = np.abs(sampled - ref).mean()
+    shuffled = np.abs(np.random.default_rng(0).permutation(sampled) - ref).mean()
+    assert inside.mean() > 0.5
+    assert error < 0.02 < shuffled / 3
+
+
+def test_photometric_noise_is_seeded_and_bounded():
+    view = texture(1, (32, 32)).astype(np.float32) / 255
+    noise = PhotometricNoise(brightness=0.2, contrast=0.3, noise_std=0.05)
+    a = photometric_noise(view, np.random.default_rng(2), noise)
+    b = photometric_noise(view, np.random.default_rng(2), noise)
+    assert np.array_equal(a, b) and a.dtype == np.float32
+    assert a.min() >= 0 and a.max() <= 1 and not np.allclose(a, view)
+    assert np.array_equal(photometric_noise(view, np.random.default_rng(2), PhotometricNoise(0, 0, 0)), view)
+
+
+# --- losses on crafted cases --------------------------------------------------------------------------------
+
+
+def translation(dx: float, dy: float) -> torch.Tensor:
+    return torch.tensor([[[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]]], dtype=torch.float64)
+
+
+def test_correspondences_of_a_one_cell_shift():
+    corr01, corr10 = ie.correspondences(translation(8.0, 0.0), 16, 24, 8)  # 2 x 3 cells
+    assert corr01.tolist() == [[1, 2, -1, 4, 5, -1]]
+    assert corr10.tolist() == [[-1, 0, 1, -1, 3, 4]]
+
+
+def unit(shape: tuple[int, ...], seed: int) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return F.normalize(torch.randn(shape, generator=g), dim=1)
+
+
+def test_descriptor_loss_rewards_correct_correspondences():
+    desc = unit((1, 16, 4, 4), 0)
+    corr01, corr10 = ie.correspondences(torch.eye(3, dtype=torch.float64)[None], 4, 4, 1)
+    same = ie.descriptor_loss(desc, desc, corr01, corr10, temperature=0.05)
+    other = ie.descriptor_loss(desc, unit((1, 16, 4, 4), 1), corr01, corr10, temperature=0.05)
+    assert same < 0.05 and other > math.log(16)
+    # a shift by one pixel: view 1 = view 0 moved right; the loss is low only if descriptors move along
+    corr01, corr10 = ie.correspondences(translation(1.0, 0.0), 4, 4, 1)
+    moved = torch.roll(desc, shifts=1, dims=3)
+    assert ie.descriptor_loss(desc, moved, corr01, corr10, 0.05) < 0.05
+    assert ie.descriptor_loss(desc, desc, corr01, corr10, 0.05) > 1.0
+
+
+def test_upsampled_similarity_equals_sampled_descriptors():
+    cells0, cells1 = unit((1, 32, 3, 4), 2), unit((1, 32, 3, 4), 3)
+    weights = ie.interpolation_matrix(24, 32, 8, torch.device("cpu"))
+    x, y = ie._upsampled_similarity_factors(ie._flat(cells0)[0], ie._flat(cells1)[0], weights)
+    centres = ie.location_centres(24, 32, 1, torch.device("cpu")).float()[None]
+    d0 = sample_descriptors(cells0, centres, 8)[0]
+    d1 = sample_descriptors(cells1, centres, 8)[0]
+    assert torch.allclose(x @ y.T, d0 @ d1.T, atol=1e-5)
+
+
+@pytest.mark.parametrize("stride", [1, 8])
+def test_matchability_identity_versus_unrelated(stride):
+    shape = (1, 32, 16 // stride, 16 // stride)
+    desc = unit(shape, 4)
+    eye = torch.eye(3, dtype=torch.float64)[None]
+    pos0, valid0, pos1, valid1 = ie.matchable(desc, desc, eye, stride, 16, 16, tolerance=1.0)
+    assert valid0.all() and valid1.all() and pos0.all() and pos1.all()
+    pos0, *_ = ie.matchable(desc, unit(shape, 5), eye, stride, 16, 16, tolerance=1.0)
+    assert pos0.float().mean() < 0.2
+    pos0, valid0, *_ = ie.matchable(desc, torch.roll(desc, 1, dims=3), translation(stride, 0), stride, 16, 16, 1.0)
+    assert not valid0.reshape(16, 16)[:, -stride:].any() and pos0[valid0].float().mean() > 0.9
+
+
+def test_cell_targets_and_superpoint_keypoint_loss():
+    positive = torch.zeros(1, 8, 16, dtype=torch.bool)
+    positive[0, 2, 3] = positive[0, 5, 6] = True  # two matchable pixels in cell 0
+    valid = torch.ones_like(positive)
+    valid[0, 0, 15] = False  # cell 1 is not fully inside the other view
+    target, cell_valid = ie.cell_targets(positive.reshape(1, -1), valid.reshape(1, -1), 8, 16, 8)
+    assert target.shape == (1, 65, 1, 2) and cell_valid.tolist() == [[[True, False]]]
+    assert target[0, 2 * 8 + 3, 0, 0] == 0.5 and target[0, 5 * 8 + 6, 0, 0] == 0.5
+    assert target[0, :, 0, 0].sum() == 1 and target[0, 64, 0, 0] == 0
+    assert target[0, 64, 0, 1] == 1 and target[0, :64, 0, 1].sum() == 0
+    right = torch.log(target.clamp(min=1e-6))
+    wrong = torch.zeros_like(target)
+    wrong[:, 10] = 10.0
+    assert ie.superpoint_keypoint_loss(right, target, cell_valid) < 0.7  # entropy of the target: ln 2
+    assert ie.superpoint_keypoint_loss(wrong, target, cell_valid) > 5
+
+
+def test_silk_keypoint_loss_ignores_invalid_pixels():
+    positive = torch.tensor([[True, False, True]])
+    valid = torch.tensor([[True, True, False]])
+    logits = torch.tensor([[[[10.0, -10.0, -10.0]]]])
+    assert ie.silk_keypoint_loss(logits, positive, valid) < 1e-3
+    assert ie.silk_keypoint_loss(-logits, positive, valid) > 5
+
+
+def test_warmup_cosine_schedule():
+    f = ie.warmup_cosine(2, 10)
+    assert [f(0), f(1)] == [0.5, 1.0]
+    assert f(2) == 1.0 and abs(f(6) - 0.5) < 1e-12 and abs(f(10)) < 1e-12
+
+
+# --- training -----------------------------------------------------------------------------------------------
+
+
+def images() -> ie.TrainingImages:
+    return ie.TrainingImages(photos=[texture(s) for s in range(3)], frames=[texture(10, (48, 64))])
+
+
+def test_tiny_training_lowers_the_loss(tmp_path):
+    cfg = copy.deepcopy(TINY)
+    cfg["superpoint"].update(steps=40, lr=2.0e-3)
+    cfg.update(log_every=10, checkpoint_every=40, warmup_steps=4)
+    logged = []
+    model = ie.train_image_extractor(
+        "superpoint", images(), cfg, 0, tmp_path / "ckpt.pt", on_log=lambda s, m: logged.append((s, m))
+    )
+    assert [s for s, _ in logged] == [10, 20, 30, 40]
+    first, last = logged[0][1], logged[-1][1]
+    assert last["descriptor_loss"] < 0.8 * first["descriptor_loss"], logged
+    assert last["loss"] < first["loss"]
+    assert not model.training and model.weights_source.startswith("trained:einexus")
+    assert (tmp_path / "ckpt.pt").exists()
+
+
+class Interrupt(Exception):
+    pass
+
+
+@pytest.mark.parametrize("extractor", ["superpoint", "silk"])
+def test_resume_after_interruption_is_bit_identical(tmp_path, extractor):
+    full = ie.train_image_extractor(extractor, images(), TINY, 3, tmp_path / "full.pt")
+
+    def stop(step, _):
+        if step == 3:  # after the step-2 checkpoint; step 3's work is lost
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        ie.train_image_extractor(extractor, images(), TINY, 3, tmp_path / "cut.pt", on_log=stop)
+    resumed_steps = []
+    resumed = ie.train_image_extractor(
+        extractor, images(), TINY, 3, tmp_path / "cut.pt", on_log=lambda s, _: resumed_steps.append(s)
+    )
+    assert resumed_steps == [3, 4, 5, 6]
+    a, b = full.state_dict(), resumed.state_dict()
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    fresh = ie.initial_model(extractor, 3).state_dict()
+    assert not all(torch.equal(a[k], fresh[k]) for k in a)  # it did train
+
+
+def test_resume_with_another_config_is_refused(tmp_path):
+    ie.train_image_extractor("superpoint", images(), TINY, 0, tmp_path / "ckpt.pt")
+    other = copy.deepcopy(TINY)
+    other["temperature"] = 0.1
+    with pytest.raises(DataError, match="training.temperature"):
+        ie.train_image_extractor("superpoint", images(), other, 0, tmp_path / "ckpt.pt")
+    with pytest.raises(DataError, match="seed"):
+        ie.train_image_extractor("superpoint", images(), TINY, 1, tmp_path / "ckpt.pt")
+
+
+def test_untrainable_and_bad_crop_are_one_line_errors(tmp_path):
+    with pytest.raises(ie.EinexusError, match="no self-supervised training for 'disk'"):
+        ie.train_image_extractor("disk", images(), TINY, 0, tmp_path / "c.pt")
+    bad = copy.deepcopy(TINY)
+    bad["superpoint"]["crop"] = 36
+    with pytest.raises(ie.EinexusError, match="multiple of its stride 8"):
+        ie.train_image_extractor("superpoint", images(), bad, 0, tmp_path / "c.pt")

@@ -1,0 +1,180 @@
+"""Distillation end to end on tiny sequences: the teacher cache, a smoke training, and an exact resume."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from tiny_sequences import write_tiny_sequence
+
+from einexus import tracking
+from einexus.errors import EinexusError
+from einexus.models.event_extractor import EventExtractor
+from einexus.models.registry import new_image_extractor, save_image_extractor
+from einexus.models.student_io import load_student
+from einexus.steps.lfd import lfd_step, teacher_cache_step
+from einexus.train.lfd import EventInput, TrainParams, train_student, view_inputs
+from einexus.train.lfd_data import read_teacher_cache
+
+torch.set_num_threads(1)
+
+
+def lfd_params(epochs: int = 2) -> dict:
+    return {
+        "seed": 0,
+        "einexus_version": "test",
+        "lfd": {
+            "representation": "voxel",
+            "num_bins": 3,
+            "dt_ms": 200,
+            "losses": "feats+score+desc",
+            "crop": {"pooled": 24, "full_resolution": 16},
+            "views": {"pooled": 24, "full_resolution": 12},
+            "rotation_deg": 10,
+            "flips": True,
+            "val_frames_per_sequence": 1,
+            "teacher_batch": 8,
+            "epochs": epochs,
+            "batch": 4,
+            "lr": 1e-3,
+            "weight_decay": 1e-2,
+            "checkpoint_every": 2,
+            "student": {
+                "pooled": {"stage_channels": [8, 8, 16], "detector_channels": 16},
+                "full_resolution": {"stage_channels": [4, 4, 8], "detector_channels": 8},
+            },
+            "ablations": {
+                "extractor": "superpoint",
+                "representations": ["voxel"],
+                "losses": ["feats+score+desc"],
+                "dt_ms": [100, 200],
+            },
+        },
+        "evaluation": {"k": 32, "border": 4, "nms_radius": 4, "event_mask_quirk": False},
+    }
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    root = tmp_path_factory.mktemp("lfd")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{root / 'mlflow.db'}")
+    tracking.init_tracking(root / "artifacts")
+    seqs = [write_tiny_sequence(root / f"seq{k}.h5", f"seq{k}", seed=k) for k in range(2)]
+    torch.manual_seed(0)
+    teacher = new_image_extractor("superpoint")
+    teacher.weights_source = "random-init:test"
+    save_image_extractor(teacher, "superpoint", root / "superpoint.pt")
+    cache = root / "cache.h5"
+    teacher_cache_step(lfd_params(), root / "superpoint.pt", seqs, cache, root / "cache.run_id")
+    yield root, seqs, cache
+    mp.undo()
+
+
+def test_teacher_cache_holds_what_the_teacher_sees(setup) -> None:
+    root, _, cache_file = setup
+    cache = read_teacher_cache(cache_file)
+    assert cache.num_views == 24 and cache.crop == 24 and cache.stride == 8
+    assert cache.targets["scores"].shape == (24, 1, 24, 24)
+    assert cache.targets["descriptors"].shape == (24, 256, 3, 3)
+    assert cache.weights_source == "random-init:test"
+    # validation frames are the last usable one of each sequence, after the training frames and a gap
+    assert len(cache.val_features) == 2
+    assert cache.view_t.max() <= cache.val_t.min() - 0.2 + 1e-9
+    assert (root / "cache.run_id").read_text().strip()
+
+
+def _train(setup, checkpoint: Path, epochs: int = 2, stop_after: int | None = None) -> EventExtractor:
+    _, seqs, cache_file = setup
+    from einexus.data.sequence import Sequence
+
+    cache = read_teacher_cache(cache_file)
+    event_input = EventInput("voxel", 3, 200)
+    opened = [Sequence.open(p) for p in seqs]
+    inputs, masks = view_inputs(cache, opened, event_input)
+    for seq in opened:
+        seq.close()
+    params = TrainParams(("feats", "score", "desc"), epochs, 4, 1e-3, 1e-2, 2, 32, 4, 4)
+    torch.manual_seed(0)
+    student = EventExtractor(3, stride=8, descriptor_dim=256, stage_channels=(8, 8, 16), detector_channels=16)
+    losses: list[float] = []
+
+    def log(rows):
+        for step, row in rows:
+            if "loss" in row:
+                losses.append(row["loss"])
+                if stop_after is not None and step >= stop_after:
+                    raise KeyboardInterrupt  # a job killed right after a checkpoint was written
+
+    train_student(student, cache, inputs, masks, params, 0, checkpoint, {"test": 1}, log, lambda: {})
+    student.losses = losses
+    return student
+
+
+def test_smoke_training_lowers_the_loss(setup, tmp_path) -> None:
+    student = _train(setup, tmp_path / "a.ckpt", epochs=6)
+    first, last = np.mean(student.losses[:3]), np.mean(student.losses[-3:])
+    assert last < 0.8 * first, (first, last)
+
+
+def test_interrupted_training_resumes_to_the_same_weights(setup, tmp_path) -> None:
+    straight = _train(setup, tmp_path / "straight.ckpt")
+    with pytest.raises(KeyboardInterrupt):
+        _train(setup, tmp_path / "resumed.ckpt", stop_after=6)
+    resumed = _train(setup, tmp_path / "resumed.ckpt")
+    assert len(resumed.losses) == len(straight.losses) - 6
+    for (name, a), b in zip(straight.state_dict().items(), resumed.state_dict().values(), strict=True):
+        assert torch.equal(a, b), name
+
+
+def test_lfd_step_writes_a_student_that_names_its_weights(setup) -> None:
+    root, seqs, cache = setup
+    out = root / "models" / "voxel_dt200_score+desc.pt"
+    out.parent.mkdir()
+    lfd_step(
+        lfd_params(epochs=1),
+        root / "superpoint.pt",
+        cache,
+        seqs,
+        "voxel",
+        200,
+        "score+desc",
+        out,
+        root / "s.id",
+    )
+    student, info = load_student(out)
+    assert info.losses == ("score", "desc") and info.dt_ms == 200 and info.representation == "voxel"
+    assert info.teacher_source == "random-init:test"
+    assert info.student_source.startswith("trained:einexus LFD, 6 steps")
+    assert not out.with_name(out.name + ".ckpt").exists()  # a finished run leaves no checkpoint to resume
+    assert student.stage_channels == (8, 8, 16)
+
+
+def test_a_cache_from_other_sequences_or_an_unknown_loss_set_is_refused(setup) -> None:
+    root, seqs, cache = setup
+    with pytest.raises(EinexusError, match="unknown loss set"):
+        lfd_step(
+            lfd_params(),
+            root / "superpoint.pt",
+            cache,
+            seqs,
+            "voxel",
+            200,
+            "feats",
+            root / "x.pt",
+            root / "x",
+        )
+    with pytest.raises(EinexusError, match="teacher cache was built from"):
+        lfd_step(
+            lfd_params(),
+            root / "superpoint.pt",
+            cache,
+            seqs[::-1],
+            "voxel",
+            200,
+            "score",
+            root / "y.pt",
+            root / "y",
+        )

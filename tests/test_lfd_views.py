@@ -1,0 +1,74 @@
+"""Training views for distillation: crops stay inside the frame, and image, tensor and mask warp alike."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from einexus.errors import EinexusError
+from einexus.train.views import ViewParams, apply_to_points, sample_view, warp_image, warp_mask, warp_tensor
+
+W, H = 120, 90
+
+
+def test_rotated_crop_corners_stay_inside_the_frame() -> None:
+    rng = np.random.default_rng(0)
+    params = ViewParams(crop=48, rotation_deg=10, flips=True)
+    corners = np.array([[0, 0], [48, 0], [0, 48], [48, 48]], dtype=float)
+    for _ in range(200):
+        A = sample_view(rng, W, H, params)
+        inverse = np.linalg.inv(np.vstack([A, [0, 0, 1]]))[:2]
+        frame_corners = apply_to_points(inverse, corners)
+        assert (frame_corners >= -1e-9).all()
+        assert (frame_corners[:, 0] <= W + 1e-9).all() and (frame_corners[:, 1] <= H + 1e-9).all()
+
+
+def test_views_are_seeded_and_use_rotations_and_flips() -> None:
+    params = ViewParams(crop=32, rotation_deg=10, flips=True)
+    a = [sample_view(np.random.default_rng(1), W, H, params) for _ in range(2)]
+    assert np.array_equal(a[0], a[1])
+    views = [sample_view(np.random.default_rng(k), W, H, params) for k in range(64)]
+    dets = np.array([np.linalg.det(v[:, :2]) for v in views])
+    assert np.allclose(np.abs(dets), 1.0)
+    assert (dets < 0).any() and (dets > 0).any()  # one flip mirrors, two flips rotate by 180 deg
+    angles = [np.degrees(np.arctan2(v[1, 0], v[0, 0])) for v in views if np.linalg.det(v[:, :2]) > 0]
+    assert max(abs(((a + 90) % 180) - 90) for a in angles) <= 10 + 1e-9
+
+
+def test_a_crop_too_large_to_rotate_is_refused() -> None:
+    with pytest.raises(EinexusError, match="does not fit"):
+        sample_view(np.random.default_rng(0), W, H, ViewParams(crop=88, rotation_deg=10, flips=False))
+
+
+def _centroid(values: np.ndarray) -> np.ndarray:
+    rows, cols = np.mgrid[0 : values.shape[0], 0 : values.shape[1]]
+    return np.array([(values * (cols + 0.5)).sum(), (values * (rows + 0.5)).sum()]) / values.sum()
+
+
+def test_image_tensor_and_mask_see_the_same_pixel() -> None:
+    # one bright frame pixel must land where apply_to_points sends its centre, in all three warps
+    rng = np.random.default_rng(5)
+    params = ViewParams(crop=40, rotation_deg=0, flips=True)
+    for _ in range(20):
+        A = sample_view(rng, W, H, params)
+        inverse = np.linalg.inv(np.vstack([A, [0, 0, 1]]))[:2]
+        c, r = np.floor(apply_to_points(inverse, np.array([[20.0, 20.0]]))[0]).astype(int)
+        target = apply_to_points(A, np.array([[c + 0.5, r + 0.5]]))[0]
+        image = np.zeros((H, W), np.float32)
+        image[r, c] = 1.0  # OpenCV interpolates at 1/32 px, hence the tolerance below
+        assert np.allclose(_centroid(warp_image(image, A, 40)), target, atol=1 / 32)
+        tensor = warp_tensor(np.stack([image, 2 * image]), A, 40)
+        assert np.allclose(tensor[1], 2 * tensor[0])
+        assert np.allclose(_centroid(tensor[1]), target, atol=1 / 32)
+        warped = warp_mask(image > 0, A, 40)
+        assert warped.sum() == 1
+        assert np.abs(_centroid(warped.astype(float)) - target).max() <= 0.5 + 1e-9
+
+
+def test_rotated_mask_never_invents_event_pixels() -> None:
+    rng = np.random.default_rng(2)
+    mask = rng.random((H, W)) < 0.05
+    A = sample_view(rng, W, H, ViewParams(crop=48, rotation_deg=10, flips=True))
+    warped = warp_mask(mask, A, 48)
+    assert warped.dtype == bool
+    assert warped.sum() <= mask.sum()

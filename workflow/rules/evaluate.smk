@@ -1,0 +1,90 @@
+# Evaluation: one job per {task, extractor, method}; a per-pair (or per-frame) CSV and a one-row summary.
+# Methods: image-image (RPE only), teacher-events (the teacher on event-count images), ours-{student}.
+
+
+def _eval_output(task, stem):
+    base = f"results/eval/mvsec/{task}/{{extractor}}/{stem}"
+    return {"per_item": f"{base}.csv", "summary": f"{base}.summary.csv", "run_id": f"{base}.csv.run_id"}
+
+
+rule rpe_reference:
+    input:
+        model=image_extractor("{extractor}"),
+        pairs=MVSEC_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        **_eval_output("rpe", "{method}_mnn"),
+    params:
+        cfg=lambda w: params_json("evaluation"),
+    log:
+        "logs/evaluate/rpe_{extractor}_{method}.log",
+    benchmark:
+        "logs/bench/rpe_{extractor}_{method}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} rpe --params {params.cfg:q} --method {wildcards.method}"
+        " --extractor-file {input.model} --pairs {input.pairs} --sequences {input.sequences}"
+        " --infer-dt-ms {RPE_DT_MS} --out {output.per_item} --summary {output.summary} --run-id {output.run_id}"
+        " &> {log}"
+
+
+rule rpe_ours:
+    input:
+        model=image_extractor("{extractor}"),
+        student=student("{extractor}", "{student}"),
+        pairs=MVSEC_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        **_eval_output("rpe", "ours-{student}_mnn"),
+    params:
+        cfg=lambda w: params_json("evaluation"),
+    log:
+        "logs/evaluate/rpe_{extractor}_ours-{student}.log",
+    benchmark:
+        "logs/bench/rpe_{extractor}_ours-{student}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} rpe --params {params.cfg:q} --method ours"
+        " --extractor-file {input.model} --student {input.student} --pairs {input.pairs}"
+        " --sequences {input.sequences} --infer-dt-ms {RPE_DT_MS} --out {output.per_item:q}"
+        " --summary {output.summary:q} --run-id {output.run_id:q} &> {log:q}"
+
+
+rule similarity_reference:
+    input:
+        model=image_extractor("{extractor}"),
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        **_eval_output("similarity", "{method}_infer{dt_ms}_mnn"),
+    params:
+        cfg=lambda w: params_json("evaluation"),
+    log:
+        "logs/evaluate/similarity_{extractor}_{method}_infer{dt_ms}.log",
+    benchmark:
+        "logs/bench/similarity_{extractor}_{method}_infer{dt_ms}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} similarity --params {params.cfg:q} --method {wildcards.method}"
+        " --extractor-file {input.model} --sequences {input.sequences} --infer-dt-ms {wildcards.dt_ms}"
+        " --out {output.per_item} --summary {output.summary} --run-id {output.run_id} &> {log}"
+
+
+rule similarity_ours:
+    input:
+        model=image_extractor("{extractor}"),
+        student=student("{extractor}", "{student}"),
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        **_eval_output("similarity", "ours-{student}_infer{dt_ms}_mnn"),
+    params:
+        cfg=lambda w: params_json("evaluation"),
+    log:
+        "logs/evaluate/similarity_{extractor}_ours-{student}_infer{dt_ms}.log",
+    benchmark:
+        "logs/bench/similarity_{extractor}_ours-{student}_infer{dt_ms}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} similarity --params {params.cfg:q} --method ours"
+        " --extractor-file {input.model} --student {input.student} --sequences {input.sequences}"
+        " --infer-dt-ms {wildcards.dt_ms} --out {output.per_item:q} --summary {output.summary:q}"
+        " --run-id {output.run_id:q} &> {log:q}"

@@ -1,0 +1,71 @@
+# The paper's tables and figures, each from the summaries of the evaluations it needs (read by run id).
+
+
+def _ours(extractor, representation, dt_ms, losses, infer_dt_ms):
+    return similarity_summary(extractor, f"ours-{student_id(representation, dt_ms, losses)}", infer_dt_ms)
+
+
+# results/<file>.csv -> (the table's name in einexus.report.tables, the summaries it reads)
+TABLES = {
+    "table_rpe": (
+        "rpe_mvsec",
+        [rpe_summary(e, m) for e in EXTRACTORS for m in ("image-image", "teacher-events", f"ours-{MAIN_STUDENT}")],
+    ),
+    "table_similarity": (
+        "similarity",
+        [similarity_summary(e, "teacher-events", LFD["dt_ms"]) for e in EXTRACTORS]
+        + [similarity_summary(e, f"ours-{MAIN_STUDENT}", LFD["dt_ms"]) for e in EXTRACTORS],
+    ),
+    "table_representation": (
+        "representation",
+        [_ours(ABLATION["extractor"], r, LFD["dt_ms"], LFD["losses"], LFD["dt_ms"]) for r in ABLATION["representations"]],
+    ),
+    "table_loss_ablation": (
+        "loss_ablation",
+        [_ours(ABLATION["extractor"], LFD["representation"], LFD["dt_ms"], l, LFD["dt_ms"]) for l in ABLATION["losses"]],
+    ),
+}
+TEMPORAL_INPUTS = [
+    _ours(ABLATION["extractor"], LFD["representation"], dt, LFD["losses"], infer)
+    for dt in ABLATION["dt_ms"]
+    for infer in SIM_DT_MS
+]
+
+
+rule table:
+    input:
+        lambda w: TABLES[w.file][1],
+    output:
+        csv="results/{file}.csv",
+        markdown="results/{file}.md",
+        run_id="results/{file}.csv.run_id",
+    params:
+        cfg=lambda w: params_json("evaluation"),
+        table=lambda w: TABLES[w.file][0],
+    wildcard_constraints:
+        file="|".join(TABLES),
+    log:
+        "logs/tables/{file}.log",
+    benchmark:
+        "logs/bench/{file}.tsv"
+    shell:
+        "einexus table --params {params.cfg:q} --table {params.table} --summaries {input:q} --out {output.csv}"
+        " --markdown {output.markdown} --run-id {output.run_id} &> {log}"
+
+
+rule figure_temporal:
+    input:
+        TEMPORAL_INPUTS,
+    output:
+        csv="results/figure_temporal.csv",
+        png="results/figure_temporal.png",
+        run_id="results/figure_temporal.csv.run_id",
+    params:
+        cfg=lambda w: params_json("evaluation"),
+    log:
+        "logs/tables/figure_temporal.log",
+    benchmark:
+        "logs/bench/figure_temporal.tsv"
+    shell:
+        "einexus figure-temporal --params {params.cfg:q} --summaries {input:q} --out {output.csv}"
+        " --figure {output.png} --run-id {output.run_id} &> {log}"
