@@ -85,3 +85,13 @@ def rpe_summary(extractor, method):
 
 def similarity_summary(extractor, method, infer_dt_ms):
     return f"results/eval/mvsec/similarity/{extractor}/{method}_infer{infer_dt_ms}_mnn.summary.csv"
+
+
+def ours_similarity_summary(extractor, representation, dt_ms, losses, infer_dt_ms):
+    return similarity_summary(extractor, f"ours-{student_id(representation, dt_ms, losses)}", infer_dt_ms)
+
+
+def eval_outputs(task, stem):
+    """The three outputs of an evaluation job; ``stem`` may hold wildcards."""
+    base = f"results/eval/mvsec/{task}/{{extractor}}/{stem}"
+    return {"per_item": f"{base}.csv", "summary": f"{base}.summary.csv", "run_id": f"{base}.csv.run_id"}

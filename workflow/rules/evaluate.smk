@@ -2,20 +2,16 @@
 # Methods: image-image (RPE only), teacher-events (the teacher on event-count images), ours-{student}.
 
 
-def _eval_output(task, stem):
-    base = f"results/eval/mvsec/{task}/{{extractor}}/{stem}"
-    return {"per_item": f"{base}.csv", "summary": f"{base}.summary.csv", "run_id": f"{base}.csv.run_id"}
-
-
 rule rpe_reference:
     input:
         model=image_extractor("{extractor}"),
         pairs=MVSEC_PAIRS,
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
-        **_eval_output("rpe", "{method}_mnn"),
+        **eval_outputs("rpe", "{method}_mnn"),
     params:
         cfg=lambda w: params_json("evaluation"),
+        infer_dt_ms=RPE_DT_MS,
     log:
         "logs/evaluate/rpe_{extractor}_{method}.log",
     benchmark:
@@ -24,7 +20,7 @@ rule rpe_reference:
     shell:
         "einexus --threads {threads} rpe --params {params.cfg:q} --method {wildcards.method}"
         " --extractor-file {input.model} --pairs {input.pairs} --sequences {input.sequences}"
-        " --infer-dt-ms {RPE_DT_MS} --out {output.per_item} --summary {output.summary} --run-id {output.run_id}"
+        " --infer-dt-ms {params.infer_dt_ms} --out {output.per_item} --summary {output.summary} --run-id {output.run_id}"
         " &> {log}"
 
 
@@ -35,9 +31,10 @@ rule rpe_ours:
         pairs=MVSEC_PAIRS,
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
-        **_eval_output("rpe", "ours-{student}_mnn"),
+        **eval_outputs("rpe", "ours-{student}_mnn"),
     params:
         cfg=lambda w: params_json("evaluation"),
+        infer_dt_ms=RPE_DT_MS,
     log:
         "logs/evaluate/rpe_{extractor}_ours-{student}.log",
     benchmark:
@@ -46,7 +43,7 @@ rule rpe_ours:
     shell:
         "einexus --threads {threads} rpe --params {params.cfg:q} --method ours"
         " --extractor-file {input.model} --student {input.student} --pairs {input.pairs}"
-        " --sequences {input.sequences} --infer-dt-ms {RPE_DT_MS} --out {output.per_item:q}"
+        " --sequences {input.sequences} --infer-dt-ms {params.infer_dt_ms} --out {output.per_item:q}"
         " --summary {output.summary:q} --run-id {output.run_id:q} &> {log:q}"
 
 
@@ -55,7 +52,7 @@ rule similarity_reference:
         model=image_extractor("{extractor}"),
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
-        **_eval_output("similarity", "{method}_infer{dt_ms}_mnn"),
+        **eval_outputs("similarity", "{method}_infer{dt_ms}_mnn"),
     params:
         cfg=lambda w: params_json("evaluation"),
     log:
@@ -75,7 +72,7 @@ rule similarity_ours:
         student=student("{extractor}", "{student}"),
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
-        **_eval_output("similarity", "ours-{student}_infer{dt_ms}_mnn"),
+        **eval_outputs("similarity", "ours-{student}_infer{dt_ms}_mnn"),
     params:
         cfg=lambda w: params_json("evaluation"),
     log:

@@ -1,10 +1,6 @@
 # The paper's tables and figures, each from the summaries of the evaluations it needs (read by run id).
 
 
-def _ours(extractor, representation, dt_ms, losses, infer_dt_ms):
-    return similarity_summary(extractor, f"ours-{student_id(representation, dt_ms, losses)}", infer_dt_ms)
-
-
 # results/<file>.csv -> (the table's name in einexus.report.tables, the summaries it reads)
 TABLES = {
     "table_rpe": (
@@ -18,15 +14,15 @@ TABLES = {
     ),
     "table_representation": (
         "representation",
-        [_ours(ABLATION["extractor"], r, LFD["dt_ms"], LFD["losses"], LFD["dt_ms"]) for r in ABLATION["representations"]],
+        [ours_similarity_summary(ABLATION["extractor"], r, LFD["dt_ms"], LFD["losses"], LFD["dt_ms"]) for r in ABLATION["representations"]],
     ),
     "table_loss_ablation": (
         "loss_ablation",
-        [_ours(ABLATION["extractor"], LFD["representation"], LFD["dt_ms"], l, LFD["dt_ms"]) for l in ABLATION["losses"]],
+        [ours_similarity_summary(ABLATION["extractor"], LFD["representation"], LFD["dt_ms"], l, LFD["dt_ms"]) for l in ABLATION["losses"]],
     ),
 }
 TEMPORAL_INPUTS = [
-    _ours(ABLATION["extractor"], LFD["representation"], dt, LFD["losses"], infer)
+    ours_similarity_summary(ABLATION["extractor"], LFD["representation"], dt, LFD["losses"], infer)
     for dt in ABLATION["dt_ms"]
     for infer in SIM_DT_MS
 ]
