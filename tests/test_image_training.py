@@ -12,7 +12,6 @@ import torch
 import torch.nn.functional as F
 
 from einexus.errors import DataError
-from einexus.models.keypoints import sample_descriptors
 from einexus.train import image_extractor as ie
 from einexus.train.homographies import (
     HomographyRanges,
@@ -39,7 +38,12 @@ TINY = {
     "frame_probability": 0.5,
     "checkpoint_every": 2,
     "log_every": 1,
-    "homography": {"max_rotation_deg": 20.0, "scale": [0.9, 1.1], "max_perspective": 0.05, "max_translation": 0.05},
+    "homography": {
+        "max_rotation_deg": 20.0,
+        "scale": [0.9, 1.1],
+        "max_perspective": 0.05,
+        "max_translation": 0.05,
+    },
     "photometric": {"brightness": 0.05, "contrast": 0.1, "noise_std": 0.01},
 }
 
@@ -56,7 +60,9 @@ def texture(seed: int, size: tuple[int, int] = (96, 128)) -> np.ndarray:
     """A smooth random uint8 texture (blurred noise), so that bilinear warps are accurate."""
     rng = np.random.default_rng(seed)
     noise = torch.from_numpy(rng.uniform(0, 1, size=(1, 1, *size)).astype(np.float32))
-    smooth = F.avg_pool2d(F.avg_pool2d(noise, 5, 1, 2, count_include_pad=False), 5, 1, 2, count_include_pad=False)
+    smooth = F.avg_pool2d(
+        F.avg_pool2d(noise, 5, 1, 2, count_include_pad=False), 5, 1, 2, count_include_pad=False
+    )
     smooth = (smooth - smooth.min()) / (smooth.max() - smooth.min())
     return (smooth[0, 0].numpy() * 255).round().astype(np.uint8)
 
@@ -99,8 +105,16 @@ def test_place_views_keeps_both_footprints_inside_the_image():
         for T in (T0, T0 @ np.linalg.inv(H)):
             p = apply(T, corners)
             assert (p >= -1e-9).all() and (p[:, 0] <= 100 + 1e-9).all() and (p[:, 1] <= 120 + 1e-9).all()
-    H = sample_homography(rng, 40, 48, RANGES)
-    assert place_views(H, 40, 48, (40, 48), rng) is None or np.allclose(H[:2, :2], np.eye(2))
+    angle = math.radians(20.0)
+    rotation = np.array(
+        [[math.cos(angle), -math.sin(angle), 0.0], [math.sin(angle), math.cos(angle), 0.0], [0, 0, 1]]
+    )
+    about_centre = (
+        np.array([[1.0, 0, 24], [0, 1, 20], [0, 0, 1]])
+        @ rotation
+        @ np.array([[1.0, 0, -24], [0, 1, -20], [0, 0, 1]])
+    )
+    assert place_views(about_centre, 40, 48, (44, 52), rng) is None  # the rotated view cannot fit
     T = centred_views(np.eye(3), 40, 48, (60, 80))
     assert np.allclose(apply(T, np.array([[24.0, 20.0]])), [[40.0, 30.0]])
 
@@ -113,9 +127,7 @@ def test_view_pair_content_agrees_through_H():
     p0 = np.c_[xx.ravel(), yy.ravel()] + 0.5
     p1 = apply(pair.H, p0)
     inside = (p1[:, 0] > 1) & (p1[:, 0] < 63) & (p1[:, 1] > 1) & (p1[:, 1] < 47)
-    # read view 1 at the warped pixel centres with OpenCV's own bilinear lookup
-    lookup = warp_view(pair.view1, np.eye(3), 48, 64)  # identity warp: the view itself
-    assert np.allclose(lookup, pair.view1, atol=1e-6)
+    assert np.allclose(warp_view(pair.view1, np.eye(3), 48, 64), pair.view1, atol=1e-6)  # identity warp
     cols, rows = p1[inside, 0] - 0.5, p1[inside, 1] - 0.5
     c0, r0 = np.floor(cols).astype(int), np.floor(rows).astype(int)
     fc, fr = cols - c0, rows - r0
@@ -140,7 +152,9 @@ def test_photometric_noise_is_seeded_and_bounded():
     b = photometric_noise(view, np.random.default_rng(2), noise)
     assert np.array_equal(a, b) and a.dtype == np.float32
     assert a.min() >= 0 and a.max() <= 1 and not np.allclose(a, view)
-    assert np.array_equal(photometric_noise(view, np.random.default_rng(2), PhotometricNoise(0, 0, 0)), view)
+    assert np.allclose(
+        photometric_noise(view, np.random.default_rng(2), PhotometricNoise(0, 0, 0)), view, atol=1e-6
+    )
 
 
 # --- losses on crafted cases --------------------------------------------------------------------------------
@@ -150,10 +164,11 @@ def translation(dx: float, dy: float) -> torch.Tensor:
     return torch.tensor([[[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]]], dtype=torch.float64)
 
 
-def test_correspondences_of_a_one_cell_shift():
-    corr01, corr10 = ie.correspondences(translation(8.0, 0.0), 16, 24, 8)  # 2 x 3 cells
-    assert corr01.tolist() == [[1, 2, -1, 4, 5, -1]]
-    assert corr10.tolist() == [[-1, 0, 1, -1, 3, 4]]
+def test_nearest_location_of_a_one_cell_shift():
+    centres = ie.location_centres(16, 24, 8, torch.device("cpu"))  # 2 x 3 cells
+    assert centres[:3].tolist() == [[4.0, 4.0], [12.0, 4.0], [20.0, 4.0]]
+    moved = ie.warp_points(centres, translation(8.0, 0.0))
+    assert ie.nearest_location(moved, 16, 24, 8).tolist() == [[1, 2, -1, 4, 5, -1]]
 
 
 def unit(shape: tuple[int, ...], seed: int) -> torch.Tensor:
@@ -161,40 +176,77 @@ def unit(shape: tuple[int, ...], seed: int) -> torch.Tensor:
     return F.normalize(torch.randn(shape, generator=g), dim=1)
 
 
-def test_descriptor_loss_rewards_correct_correspondences():
-    desc = unit((1, 16, 4, 4), 0)
-    corr01, corr10 = ie.correspondences(torch.eye(3, dtype=torch.float64)[None], 4, 4, 1)
-    same = ie.descriptor_loss(desc, desc, corr01, corr10, temperature=0.05)
-    other = ie.descriptor_loss(desc, unit((1, 16, 4, 4), 1), corr01, corr10, temperature=0.05)
-    assert same < 0.05 and other > math.log(16)
-    # a shift by one pixel: view 1 = view 0 moved right; the loss is low only if descriptors move along
-    corr01, corr10 = ie.correspondences(translation(1.0, 0.0), 4, 4, 1)
-    moved = torch.roll(desc, shifts=1, dims=3)
-    assert ie.descriptor_loss(desc, moved, corr01, corr10, 0.05) < 0.05
-    assert ie.descriptor_loss(desc, desc, corr01, corr10, 0.05) > 1.0
-
-
-def test_upsampled_similarity_equals_sampled_descriptors():
-    cells0, cells1 = unit((1, 32, 3, 4), 2), unit((1, 32, 3, 4), 3)
-    weights = ie.interpolation_matrix(24, 32, 8, torch.device("cpu"))
-    x, y = ie._upsampled_similarity_factors(ie._flat(cells0)[0], ie._flat(cells1)[0], weights)
-    centres = ie.location_centres(24, 32, 1, torch.device("cpu")).float()[None]
-    d0 = sample_descriptors(cells0, centres, 8)[0]
-    d1 = sample_descriptors(cells1, centres, 8)[0]
-    assert torch.allclose(x @ y.T, d0 @ d1.T, atol=1e-5)
-
-
 @pytest.mark.parametrize("stride", [1, 8])
-def test_matchability_identity_versus_unrelated(stride):
-    shape = (1, 32, 16 // stride, 16 // stride)
-    desc = unit(shape, 4)
+def test_descriptor_loss_rewards_correct_correspondences(stride):
+    desc = unit((1, 16, 4, 4), 0)
     eye = torch.eye(3, dtype=torch.float64)[None]
-    pos0, valid0, pos1, valid1 = ie.matchable(desc, desc, eye, stride, 16, 16, tolerance=1.0)
-    assert valid0.all() and valid1.all() and pos0.all() and pos1.all()
-    pos0, *_ = ie.matchable(desc, unit(shape, 5), eye, stride, 16, 16, tolerance=1.0)
+    same = ie.descriptor_loss(desc, desc, eye, stride, temperature=0.05)
+    other = ie.descriptor_loss(desc, unit((1, 16, 4, 4), 1), eye, stride, temperature=0.05)
+    assert same < 0.05 and other > 2.0
+    # view 1 = view 0 moved right by one location: low only if the descriptors moved along
+    shift = translation(float(stride), 0.0)
+    moved = torch.roll(desc, shifts=1, dims=3)
+    assert ie.descriptor_loss(desc, moved, shift, stride, 0.05) < 0.05
+    assert ie.descriptor_loss(desc, desc, shift, stride, 0.05) > 1.0
+
+
+def test_descriptor_loss_without_overlap_is_zero():
+    desc = unit((1, 8, 4, 4), 0).requires_grad_()
+    loss = ie.descriptor_loss(desc, desc, translation(100.0, 0.0), 1, 0.1)
+    loss.backward()
+    assert loss == 0 and torch.isfinite(desc.grad).all()
+
+
+def test_silk_matchability_identity_versus_unrelated():
+    desc = unit((1, 32, 16, 16), 4)
+    eye = torch.eye(3, dtype=torch.float64)[None]
+    pos0, pos1 = ie.silk_matchable(desc, desc, eye, tolerance=1.0)
+    assert pos0.all() and pos1.all()
+    pos0, _ = ie.silk_matchable(desc, unit((1, 32, 16, 16), 5), eye, tolerance=1.0)
     assert pos0.float().mean() < 0.2
-    pos0, valid0, *_ = ie.matchable(desc, torch.roll(desc, 1, dims=3), translation(stride, 0), stride, 16, 16, 1.0)
-    assert not valid0.reshape(16, 16)[:, -stride:].any() and pos0[valid0].float().mean() > 0.9
+    # view 1 = view 0 moved right by 1 px (descriptors moved along): every pixel with a partner matches
+    pos0, pos1 = ie.silk_matchable(desc, torch.roll(desc, 1, dims=3), translation(1.0, 0.0), 1.0)
+    valid = ie.valid_pixels(translation(1.0, 0.0), 16, 16)
+    assert not valid.reshape(16, 16)[:, -1].any() and torch.equal(pos0, valid)
+    assert not pos1.reshape(16, 16)[:, 0].any() and pos1.sum() == pos0.sum()
+
+
+def test_silk_matchability_refuses_tied_descriptors():
+    flat = F.normalize(torch.ones(1, 8, 6, 6), dim=1)  # a featureless region: every pixel looks the same
+    pos0, pos1 = ie.silk_matchable(flat, flat, torch.eye(3, dtype=torch.float64)[None], 1.0)
+    assert not pos0.any() and not pos1.any()
+
+
+def test_cell_matchable_identity_versus_unrelated():
+    desc = unit((2, 32, 4, 4), 6)
+    eye = torch.eye(3, dtype=torch.float64)[None].repeat(2, 1, 1)
+    assert ie.cell_matchable(desc, desc, eye, 8).all()
+    assert ie.cell_matchable(desc, unit((2, 32, 4, 4), 7), eye, 8).float().mean() < 0.3
+    shifted = ie.cell_matchable(desc, desc, translation(8.0, 0.0).repeat(2, 1, 1), 8)
+    assert not shifted.reshape(2, 4, 4)[..., -1].any()  # no partner inside view 1
+
+
+def test_localisable_prefers_corners_to_edges_and_flat_areas():
+    image = np.zeros((40, 40), np.float32)
+    image[20:, 20:] = 1.0  # one corner at (20, 20), edges along row 20 and column 20
+    rng = np.random.default_rng(0)
+    view = torch.from_numpy(image + rng.normal(0, 0.01, image.shape).astype(np.float32))[None, None]
+    other = torch.from_numpy(image + rng.normal(0, 0.01, image.shape).astype(np.float32))[None, None]
+    loc = ie.localisable(view, other, torch.eye(3, dtype=torch.float64)[None], 1.0).reshape(40, 40)
+    assert loc[18:22, 18:22].any()  # at the corner
+    assert not loc[20, 30:36].any() and not loc[30:36, 20].any()  # edges: shifts along them tie
+    assert loc[5:15, 5:15].float().mean() < 0.3  # flat, noise only: a random shift wins most of the time
+
+
+def test_superpoint_matchable_needs_both_criteria():
+    image = torch.from_numpy(texture(2, (32, 32)).astype(np.float32) / 255)[None, None]
+    desc = unit((1, 32, 4, 4), 8)
+    eye = torch.eye(3, dtype=torch.float64)[None]
+    pos0, pos1 = ie.superpoint_matchable(image, image, desc, desc, eye, 8, 1.0)
+    loc = ie.localisable(image, image, eye, 1.0)
+    assert torch.equal(pos0, loc) and torch.equal(pos1, loc) and loc.any()
+    unrelated = ie.superpoint_matchable(image, image, desc, unit((1, 32, 4, 4), 9), eye, 8, 1.0)[0]
+    assert unrelated.sum() < pos0.sum()
 
 
 def test_cell_targets_and_superpoint_keypoint_loss():

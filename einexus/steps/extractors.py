@@ -21,6 +21,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import torch
 
 from einexus.data.sequence import Sequence as SequenceFile
@@ -106,6 +107,18 @@ def _log_training(run: JobRun) -> StepCallback:
     return lambda step, metrics: run.log_metrics({f"train/{k}": v for k, v in metrics.items()}, step=step)
 
 
+def _evaluate(
+    model: ImageExtractor, extractor: str, images: list[np.ndarray], cfg: EvalConfig, seed: int
+) -> pd.DataFrame:
+    """The homography report of ``model`` (and of its random initialisation, if asked) beside SIFT and ORB."""
+    methods = [extractor_method(extractor, model, cfg)]
+    if cfg.random_init:
+        baseline = initial_model(extractor, seed).to(next(model.parameters()).device).eval()
+        methods.append(extractor_method(f"{extractor}_random_init", baseline, cfg))
+    methods += [opencv_method(name, cfg.k) for name in OPENCV_METHODS]
+    return homography_report(methods, evaluation_pairs(images, cfg, seed), cfg)
+
+
 def image_extractor_step(
     params: dict, extractor: str, frames: list[Path], out: Path, report: Path, checkpoint: Path, run_id: Path
 ) -> None:
@@ -118,8 +131,13 @@ def image_extractor_step(
     images_cfg = cfg["images"]
     eval_cfg = EvalConfig.from_config(cfg["homography_eval"])
 
-    model = None if train else _official(extractor, weights)
-    run_params: dict = {"extractor": extractor, "weights": weights, "images": images_cfg}
+    model = None if train else _official(extractor, weights)  # a bad weights file fails before any run
+    run_params: dict = {
+        "extractor": extractor,
+        "weights": weights,
+        "device": device.type,
+        "images": images_cfg,
+    }
     run_params["homography_eval"] = cfg["homography_eval"]
     if train:
         training = resolve_training_config(cfg["training"], extractor)
@@ -127,15 +145,15 @@ def image_extractor_step(
         run_params["weights_source"] = trained_label(TrainingConfig.from_dict(training), seed)
     else:
         run_params["weights_source"] = model.weights_source
-    train_frames, eval_frames = sequence_frames(frames, images_cfg)
     max_side = images_cfg["photo_max_side"]
-    eval_images = [load_photo(n, max_side) for n in images_cfg["eval_photos"]] + eval_frames
+    train_frames, eval_frames = sequence_frames(frames, images_cfg)
+    eval_images = [load_photo(name, max_side) for name in images_cfg["eval_photos"]] + eval_frames
 
-    prov = provenance(params, seed)
-    tags = {"rule": "image_extractor", "extractor": extractor, **prov}
+    tags = {"rule": "image_extractor", "extractor": extractor, **provenance(params, seed)}
     with job_run("extractors", extractor, run_params, tags, run_id) as run:
         if train:
-            photos = [load_photo(n, max_side) for n in images_cfg["train_photos"]]
+            photos = [load_photo(name, max_side) for name in images_cfg["train_photos"]]
+            run.log_metrics({"num_train_photos": len(photos), "num_train_frames": len(train_frames)})
             model = train_image_extractor(
                 extractor,
                 TrainingImages(photos, train_frames),
@@ -148,16 +166,11 @@ def image_extractor_step(
             )
         model = model.to(device).eval()
         save_image_extractor(model, extractor, out)
-
-        methods = [extractor_method(extractor, model, eval_cfg)]
-        if eval_cfg.random_init:
-            baseline = initial_model(extractor, seed).to(device).eval()
-            methods.append(extractor_method(f"{extractor}_random_init", baseline, eval_cfg))
-        methods += [opencv_method(name, eval_cfg.k) for name in OPENCV_METHODS]
-        table = homography_report(methods, evaluation_pairs(eval_images, eval_cfg, seed), eval_cfg)
+        table = _evaluate(model, extractor, eval_images, eval_cfg, seed)
         with atomic_path(report) as tmp:
             table.to_csv(tmp, index=False, float_format="%.6g")
         numeric = table.drop(columns=["method", "weights_source"])
+        run.log_metrics({"num_eval_images": len(eval_images)})
         for method, row in zip(table["method"], numeric.to_dict("records"), strict=True):
             run.log_metrics({f"{method}/{key}": value for key, value in row.items()})
         run.log_artifact(report)

@@ -4,34 +4,40 @@ No official SuperPoint or SiLK weights are available offline, so the workflow tr
 SiLK-style objective (Gleize et al., ICCV 2023) that needs no labels, only pairs of views of a photograph
 or frame related by a known random homography (``homographies.sample_view_pair``):
 
-(a) **Descriptor loss**: the cosine similarities of every descriptor of view 0 with every descriptor of view
-    1, divided by ``temperature``, are turned into a row softmax (0 -> 1) and a column softmax (1 -> 0), the
-    two factors of the dual softmax; the loss is their cross-entropy at the ground-truth correspondences:
-    each location of view 0 whose warped position falls inside view 1 must pick the descriptor nearest to
-    that position (row term), and likewise from view 1 back through ``H^-1`` (column term). Rounding to the
-    nearest location is not one-to-one, hence one ground truth per direction, averaged. SiLK's descriptors
-    are full resolution, so locations are pixels; SuperPoint's are at 1/8, so locations are cell centres
-    ``8c + 4`` and its correspondences are nearest cells.
+(a) **Descriptor loss**: the anchors are view 0's descriptor locations (pixels for SiLK, whose descriptors
+    are full resolution; cell centres ``8c + 4`` for SuperPoint, whose descriptors are at 1/8) whose warped
+    position lies inside view 1; an anchor's partner is view 1's descriptor at that exact position, read
+    the way a keypoint's descriptor is read at evaluation (bilinear between cells). The cosine similarities
+    of all anchors with all partners, divided by ``temperature``, give a row softmax (0 -> 1) and a column
+    softmax (1 -> 0), the two factors of the dual softmax; the loss is their cross-entropy at the true
+    pairs. Partners at exact positions make the objective reachable (nearest-cell rounding would leave
+    SuperPoint up to half a cell off) and the negatives are the other anchors' partners, the same kind of
+    points a keypoint must be told apart from at evaluation.
 
-(b) **Keypoint loss on matchability**: a location is *matchable* when the descriptor the evaluation would
-    use there finds, by mutual nearest neighbour against the other view's dense descriptors, a location
-    within ``match_tolerance_px`` of its true correspondence. Targets come from detached descriptors; only
-    locations whose correspondence lies inside the other view count (whether a point leaves the view is not
-    a property of the image the detector could learn).
+(b) **Keypoint loss on matchability**: the detector is taught where a keypoint would be matched correctly.
+    Targets come from detached descriptors and the views; only locations whose correspondence lies inside
+    the other view count (whether a point leaves the view is not a property of the image the detector could
+    learn).
 
-    - SiLK (one logit per pixel): BCE of ``sigmoid(logit)`` against matchability, as in SiLK.
-    - SuperPoint (65-way softmax per 8x8 cell, 64 pixels + dustbin): matchability is decided per *pixel*,
-      with the descriptor ``keypoints.sample_descriptors`` gives a keypoint there (bilinear interpolation
-      of the cell descriptors), against the other view's descriptors interpolated at every pixel. The
-      cell's target distribution is uniform over its matchable pixels, or all mass on the dustbin when it
-      has none, and the loss is the cross-entropy of the softmax against it, over cells whose 64 pixels
-      all have a correspondence. Why this target: detection takes the highest per-pixel softmax
-      probabilities, so the head learns to put a cell's mass on the pixels where a keypoint would be
-      matched correctly, and on the dustbin where no pixel would (flat or repetitive texture), which is
-      what the 65-way head encodes; a cell-level matchability would only say *whether* to fire in a cell,
-      not *where*, and keypoints snapped to cell centres cannot be accurate to a pixel. The dense
-      pixel-by-pixel similarity is computed from the cell similarities through the interpolation weights
-      (``_upsampled_similarity_factors``), so it costs 64-dimensional, not 256-dimensional, products.
+    - SiLK (one logit per pixel), as in SiLK: a pixel is matchable when its descriptor and that of a pixel
+      within ``match_tolerance_px`` of its true correspondence are mutual nearest neighbours among all
+      pixels of both views; BCE of ``sigmoid(logit)`` against it.
+    - SuperPoint (65-way softmax per 8x8 cell, 64 pixels + dustbin): the target of a cell is uniform over
+      its matchable pixels, all mass on the dustbin when it has none, and the loss is the cross-entropy of
+      the softmax against it, over cells whose 64 pixels all have a correspondence. A pixel is matchable
+      when (i) its cell is descriptor-matchable: the cell's descriptor and its partner (as in (a)) are
+      mutual nearest neighbours among all anchors and partners, which is what matching sparse keypoints by
+      their interpolated descriptors needs, and (ii) it is *localisable*: the neighbourhood correlates with
+      the other view, resampled through ``H``, better at the true position than at any position farther than
+      ``match_tolerance_px`` along the 8 compass directions (``localisable``). Why both: SuperPoint's
+      descriptors are sampled every 8 px and interpolated in between, so they tell cells apart but cannot
+      say which pixel of a cell will be found again; a dense pixel-level descriptor criterion (SiLK's) then
+      marks pixels by their position in the cell grid, not by content, and the detector learns nothing
+      repeatable (tried: detections were no more repeatable than a random network's). (ii) is the
+      content-based part, true at corners and blobs and false on edges, flat areas and periodic texture,
+      measured on the very pair of views; the cross-entropy puts a cell's mass where a keypoint would be
+      both told apart and found again, and on the dustbin where none would, which is what the 65-way head
+      encodes.
 
 Optimisation: AdamW, linear warm-up then cosine decay to zero, batches drawn from a seeded
 ``np.random.Generator``, a checkpoint every ``checkpoint_every`` steps and at the end
@@ -70,13 +76,15 @@ from einexus.train.homographies import (
 
 TRAINABLE = ("superpoint", "silk")
 SIMILARITY_CHUNK = 1 << 22  # entries of one block of the dense similarity matrix (16 MiB in float32)
+PATCH = 5  # side of the neighbourhoods ``localisable`` correlates
+LOCAL_RADIUS = 4  # largest shift ``localisable`` tries: half a SuperPoint cell
 
 StepCallback = Callable[[int, dict[str, float]], None]
 
 
 @dataclass(frozen=True)
 class TrainingConfig:
-    """The resolved training parameters of one architecture (see ``from_config`` for the layout)."""
+    """The resolved training parameters of one architecture (``resolve_training_config``)."""
 
     steps: int
     batch: int
@@ -94,12 +102,8 @@ class TrainingConfig:
     photometric: PhotometricNoise
 
     @classmethod
-    def from_config(cls, training: Mapping, extractor: str) -> TrainingConfig:
-        """Shared keys of ``extractors.training`` overridden by its ``<extractor>`` sub-dict."""
-        return cls.from_dict(resolve_training_config(training, extractor))
-
-    @classmethod
     def from_dict(cls, cfg: Mapping) -> TrainingConfig:
+        """From ``resolve_training_config``'s flat dict."""
         return cls(
             steps=int(cfg["steps"]),
             batch=int(cfg["batch"]),
@@ -213,65 +217,43 @@ def _flat(descriptors: Tensor) -> Tensor:
     return descriptors.flatten(2).transpose(1, 2)
 
 
-def _one_way_descriptor_loss(src: Tensor, dst: Tensor, H: Tensor, stride: int, temperature: float) -> Tensor:
-    """Dual-softmax cross-entropy of ``src``'s locations against their partners sampled in ``dst``."""
-    batch, _, h, w = src.shape
+def anchors_and_partners(src: Tensor, dst: Tensor, H: Tensor, stride: int) -> tuple[Tensor, Tensor, Tensor]:
+    """``(anchors [B, N, D], partners [B, N, D], inside [B, N])`` for ``src``'s locations (docstring, (a)).
+
+    Anchor ``i`` is ``src``'s descriptor at location ``i``; its partner is ``dst``'s descriptor at the warped
+    position, read as ``keypoints.sample_descriptors`` reads a keypoint's (bilinear between cells, the pixel
+    itself at stride 1); ``inside``: that position lies in ``dst``'s view.
+    """
+    _, _, h, w = src.shape
     centres = location_centres(h * stride, w * stride, stride, src.device)
     warped = warp_points(centres, H)  # [B, N, 2]
     inside = nearest_location(warped, h * stride, w * stride, stride) >= 0
     warped = torch.where(inside[..., None], warped, torch.zeros_like(warped)).to(dst.dtype)
-    partners = sample_descriptors(dst, warped, stride)  # [B, N, D], unit norm
-    logits = _flat(src) @ partners.transpose(1, 2) / temperature  # [B, N, N]: anchor i vs partner j
-    pair_ok = inside[:, :, None] & inside[:, None, :]
-    logits = logits.masked_fill(~pair_ok, float("-inf"))
-    diagonal = torch.arange(logits.shape[1], device=src.device)
-    rows = logits.log_softmax(dim=2)[:, diagonal, diagonal]
-    cols = logits.log_softmax(dim=1)[:, diagonal, diagonal]
-    picked = torch.where(inside, rows + cols, torch.zeros_like(rows))
-    return -picked.sum() / (2 * inside.sum().clamp(min=1))
+    return _flat(src), sample_descriptors(dst, warped, stride), inside
 
 
 def descriptor_loss(desc0: Tensor, desc1: Tensor, H: Tensor, stride: int, temperature: float) -> Tensor:
     """Dual-softmax cross-entropy at the ground-truth correspondences (module docstring, (a)).
 
-    ``desc0``/``desc1``: ``[B, D, h, w]`` unit descriptors at ``stride``; ``H``: ``[B, 3, 3]`` (0 -> 1). From
-    each view, its locations with a partner inside the other view are the anchors; a partner is the other
-    view's descriptor at the warped position, as ``keypoints.sample_descriptors`` reads it (bilinear between
-    cells, the pixel itself at stride 1). Anchor ``i`` must pick partner ``i`` among all partners (row
-    softmax) and partner ``i`` anchor ``i`` among all anchors (column softmax); the loss averages both
-    cross-entropies over the anchors of both views.
+    ``desc0``/``desc1``: ``[B, D, h, w]`` unit descriptors at ``stride``; ``H`` ``[B, 3, 3]`` maps 0 -> 1.
+    Anchor ``i`` (``anchors_and_partners``) must pick partner ``i`` among all partners (row softmax,
+    0 -> 1) and partner ``i`` anchor ``i`` among all anchors (column softmax, 1 -> 0); the loss is the mean
+    of both cross-entropies over all anchors of the batch (0 when no anchor has a partner).
     """
-    forward = _one_way_descriptor_loss(desc0, desc1, H, stride, temperature)
-    backward = _one_way_descriptor_loss(desc1, desc0, torch.linalg.inv(H), stride, temperature)
-    return 0.5 * (forward + backward)
+    anchors, partners, inside = anchors_and_partners(desc0, desc1, H, stride)
+    anchors = anchors / temperature
+    total, count = desc0.new_zeros(()), 0
+    for b in range(desc0.shape[0]):
+        index = torch.nonzero(inside[b])[:, 0]
+        logits = anchors[b, index] @ partners[b, index].T
+        target = torch.arange(len(index), device=desc0.device)
+        total = total + F.cross_entropy(logits, target, reduction="sum")
+        total = total + F.cross_entropy(logits.T, target, reduction="sum")
+        count += len(index)
+    return total / (2 * max(count, 1))
 
 
 # --- matchability -------------------------------------------------------------------------------------------
-
-
-def interpolation_matrix(height: int, width: int, stride: int, device: torch.device) -> Tensor:
-    """``[H*W, h*w]`` bilinear weights giving each pixel's descriptor from the cell descriptors.
-
-    The weights of ``F.interpolate(bilinear, align_corners=False)`` at scale ``stride``: pixel centre ``p`` is
-    read at coarse coordinate ``p / stride``, edge cells replicated, which is what
-    ``keypoints.sample_descriptors`` does at a keypoint on that pixel.
-    """
-    h, w = height // stride, width // stride
-    eye = torch.eye(h * w, device=device).reshape(h * w, 1, h, w)
-    weights = F.interpolate(eye, scale_factor=stride, mode="bilinear", align_corners=False)
-    return weights.reshape(h * w, height * width).T.contiguous()
-
-
-def _upsampled_similarity_factors(cells0: Tensor, cells1: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
-    """``(X, Y)`` with ``X @ Y.T`` = cosine similarity of the pixel-interpolated descriptors of two views.
-
-    ``cells*``: ``[h*w, D]``; ``weights``: ``interpolation_matrix``. With ``U`` the weights, the pixel
-    descriptors are ``U c`` divided by their norms ``n``, so the similarity is
-    ``diag(1/n0) U (c0 c1^T) U^T diag(1/n1)``: inner products of length ``h*w`` instead of ``D``.
-    """
-    norm0 = (weights @ cells0).norm(dim=1, keepdim=True).clamp(min=1e-12)
-    norm1 = (weights @ cells1).norm(dim=1, keepdim=True).clamp(min=1e-12)
-    return weights @ (cells0 @ cells1.T) / norm0, weights / norm1
 
 
 def candidate_pixels(points: Tensor, height: int, width: int, tolerance: float) -> tuple[Tensor, Tensor]:
@@ -320,34 +302,111 @@ def mutual_hits(x: Tensor, y: Tensor, index: Tensor, ok: Tensor) -> Tensor:
     return at_row_max & (values == column_max[index])
 
 
-def matchable(
-    desc0: Tensor, desc1: Tensor, H: Tensor, stride: int, height: int, width: int, tolerance: float
-) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """Per-pixel matchability of both views: ``(positive0, valid0, positive1, valid1)``, bool ``[B, H*W]``.
+def valid_pixels(H: Tensor, height: int, width: int) -> Tensor:
+    """``[B, H*W]``: the pixel's correspondence under ``H`` lies inside the other view."""
+    centres = location_centres(height, width, 1, H.device)
+    return nearest_location(warp_points(centres, H), height, width, 1) >= 0
 
-    ``valid``: the pixel's correspondence lies inside the other view. ``positive``: the pixel's descriptor
-    (interpolated, for ``stride > 1``) and one within ``tolerance`` px of its true correspondence, among the
-    other view's dense descriptors, are mutual nearest neighbours. No gradient flows through it.
+
+def silk_matchable(desc0: Tensor, desc1: Tensor, H: Tensor, tolerance: float) -> tuple[Tensor, Tensor]:
+    """SiLK's per-pixel matchability of both views, ``(positive0, positive1)``, bool ``[B, H*W]``.
+
+    A pixel is positive when it has a correspondence in the other view and its descriptor and that of a
+    pixel within ``tolerance`` px of the correspondence are mutual nearest neighbours among all pixels of
+    both views. No gradient flows through it.
     """
     with torch.no_grad():
-        device = desc0.device
-        centres = location_centres(height, width, 1, device)
-        to1, to0 = warp_points(centres, H), warp_points(centres, torch.linalg.inv(H))
-        valid0 = nearest_location(to1, height, width, 1) >= 0
-        valid1 = nearest_location(to0, height, width, 1) >= 0
-        weights = interpolation_matrix(height, width, stride, device) if stride > 1 else None
-        positive0, positive1 = torch.zeros_like(valid0), torch.zeros_like(valid1)
+        batch, _, height, width = desc0.shape
+        centres = location_centres(height, width, 1, desc0.device)
+        to1 = warp_points(centres, H)
+        valid0 = valid_pixels(H, height, width)
+        positive0, positive1 = torch.zeros_like(valid0), torch.zeros_like(valid0)
         cells0, cells1 = _flat(desc0.float()), _flat(desc1.float())
-        for b in range(desc0.shape[0]):
-            if weights is None:
-                x, y = cells0[b], cells1[b]
-            else:
-                x, y = _upsampled_similarity_factors(cells0[b], cells1[b], weights)
+        for b in range(batch):
             index, ok = candidate_pixels(to1[b], height, width, tolerance)
-            hits = mutual_hits(x, y, index, ok & valid0[b, :, None])
+            hits = mutual_hits(cells0[b], cells1[b], index, ok & valid0[b, :, None])
             positive0[b] = hits.any(dim=1)
             positive1[b, index[hits]] = True
-    return positive0, valid0, positive1, valid1
+    return positive0, positive1
+
+
+def cell_matchable(src: Tensor, dst: Tensor, H: Tensor, stride: int) -> Tensor:
+    """``[B, h*w]``: a cell of ``src`` whose descriptor and its partner in ``dst`` (``anchors_and_partners``)
+    are mutual nearest neighbours among all anchors and partners, as keypoints spread over the views are."""
+    with torch.no_grad():
+        anchors, partners, inside = anchors_and_partners(src, dst, H, stride)
+        sims = (anchors @ partners.transpose(1, 2)).masked_fill(
+            ~(inside[:, :, None] & inside[:, None, :]), -2.0
+        )
+        diagonal = torch.arange(sims.shape[1], device=src.device)
+        return inside & (sims.argmax(dim=2) == diagonal) & (sims.argmax(dim=1) == diagonal)
+
+
+def _box_sum(x: Tensor) -> Tensor:
+    """Sum over each pixel's ``PATCH x PATCH`` neighbourhood (zeros outside), from a float64 integral image:
+    several times faster on CPU than pooling or convolving, and exact enough for products of small values."""
+    height, width = x.shape[-2:]
+    half = PATCH // 2
+    integral = F.pad(x.double(), (half + 1, half, half + 1, half)).cumsum(-1).cumsum(-2)
+    rows, cols = slice(PATCH, PATCH + height), slice(PATCH, PATCH + width)
+    box = integral[..., rows, cols] - integral[..., :height, cols] - integral[..., rows, :width]
+    return (box + integral[..., :height, :width]).to(x.dtype)
+
+
+def _local_mean(x: Tensor) -> Tensor:
+    """Mean over each pixel's ``PATCH x PATCH`` neighbourhood inside the image."""
+    return _box_sum(x) / _box_sum(torch.ones_like(x[:1, :1]))
+
+
+def localisable(view: Tensor, other: Tensor, H: Tensor, tolerance: float) -> Tensor:
+    """``[B, H*W]``: pixels of ``view`` that its own appearance pins down to ``tolerance`` px.
+
+    ``other`` (the other view, ``H``: view -> other) is resampled into ``view``'s frame; at each pixel the
+    normalised cross-correlation of the ``PATCH x PATCH`` neighbourhoods is computed for no shift and for
+    shifts along the 8 compass directions by more than ``tolerance`` and up to ``LOCAL_RADIUS`` px. The
+    pixel is localisable when the true alignment correlates better than every such shift: true at corners
+    and blobs; not on edges (shifts along the edge tie), nor in flat or noise-only areas, nor in periodic
+    texture.
+    """
+    with torch.no_grad():
+        batch, _, height, width = view.shape
+        centres = location_centres(height, width, 1, view.device)
+        scale = torch.tensor([width, height], dtype=centres.dtype, device=view.device)
+        grid = (2.0 * warp_points(centres, H) / scale - 1.0).reshape(batch, height, width, 2).to(other.dtype)
+        aligned = F.grid_sample(other, grid, mode="bilinear", padding_mode="border", align_corners=False)
+        mean0 = _local_mean(view)
+        centred0 = view - mean0
+        var0 = _local_mean(centred0 * centred0)
+        r = LOCAL_RADIUS
+        padded = F.pad(aligned, (r, r, r, r), mode="replicate")
+        compass = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
+        far = range(math.floor(tolerance) + 1, r + 1)
+        shifts = [(0, 0)] + [(d * ux, d * uy) for d in far for ux, uy in compass]
+        shifted = torch.cat(
+            [padded[..., r + dy : r + dy + height, r + dx : r + dx + width] for dx, dy in shifts], 1
+        )
+        centred1 = shifted - _local_mean(shifted)
+        ncc = _local_mean(centred0 * centred1) / torch.sqrt(var0 * _local_mean(centred1 * centred1) + 1e-8)
+        return (ncc[:, 0] > ncc[:, 1:].amax(dim=1)).flatten(1)
+
+
+def superpoint_matchable(
+    views0: Tensor, views1: Tensor, desc0: Tensor, desc1: Tensor, H: Tensor, stride: int, tolerance: float
+) -> tuple[Tensor, Tensor]:
+    """SuperPoint's per-pixel matchability of both views, ``(positive0, positive1)``, bool ``[B, H*W]``: the
+    pixel has a correspondence, is ``localisable`` and lies in a ``cell_matchable`` cell (docstring, (b))."""
+    out = []
+    for view, other, desc, desc_other, to_other in (
+        (views0, views1, desc0, desc1, H),
+        (views1, views0, desc1, desc0, torch.linalg.inv(H)),
+    ):
+        batch, _, height, width = view.shape
+        cells = cell_matchable(desc, desc_other, to_other, stride).float()
+        cells = cells.reshape(batch, 1, height // stride, width // stride)
+        in_cell = F.interpolate(cells, scale_factor=stride, mode="nearest").flatten(1) > 0
+        keep = in_cell & valid_pixels(to_other, height, width)
+        out.append(keep & localisable(view, other, to_other, tolerance))
+    return out[0], out[1]
 
 
 # --- keypoint losses ----------------------------------------------------------------------------------------
@@ -365,15 +424,14 @@ def cell_targets(
 ) -> tuple[Tensor, Tensor]:
     """``(target [B, cell^2+1, h, w], cell_valid [B, h, w])`` for SuperPoint's 65-way head.
 
-    Channel ``c < cell^2`` is pixel ``(c // cell, c % cell)`` of the cell, as in ``scores.logits_to_scores``;
-    the target is uniform over the cell's matchable pixels, or 1 on the dustbin (last channel) if none is.
-    A cell counts only if all its pixels are valid.
+    ``positive``/``valid``: bool ``[B, H*W]``. Channel ``c < cell^2`` is pixel ``(c // cell, c % cell)`` of
+    the cell, as in ``scores.logits_to_scores``; the target is uniform over the cell's matchable pixels, or 1
+    on the dustbin (last channel) where none is. A cell counts only if all its pixels are valid.
     """
     b = positive.shape[0]
     pos = F.pixel_unshuffle(positive.reshape(b, 1, height, width).float(), cell)
     count = pos.sum(dim=1, keepdim=True)
-    dustbin = (count == 0).float()
-    target = torch.cat([pos / count.clamp(min=1), dustbin], dim=1)
+    target = torch.cat([pos / count.clamp(min=1), (count == 0).float()], dim=1)
     cell_valid = F.pixel_unshuffle(valid.reshape(b, 1, height, width).float(), cell).amin(dim=1) > 0
     return target, cell_valid
 
@@ -392,28 +450,21 @@ def training_loss(
     out = model(torch.cat([views0, views1]))
     desc0, desc1 = out["descriptors"][:batch], out["descriptors"][batch:]
     desc = descriptor_loss(desc0, desc1, H, model.stride, config.temperature)
-    pos0, valid0, pos1, valid1 = matchable(
-        desc0, desc1, H, model.stride, height, width, config.match_tolerance_px
-    )
-    logits = out["score_logits"]
+    valid = torch.cat([valid_pixels(H, height, width), valid_pixels(torch.linalg.inv(H), height, width)])
+    tolerance = config.match_tolerance_px
     if model.stride == 1:
-        keypoint = 0.5 * (
-            silk_keypoint_loss(logits[:batch], pos0, valid0)
-            + silk_keypoint_loss(logits[batch:], pos1, valid1)
-        )
+        positive = torch.cat(silk_matchable(desc0, desc1, H, tolerance))
+        keypoint = silk_keypoint_loss(out["score_logits"], positive, valid)
     else:
-        target, cell_valid = cell_targets(
-            torch.cat([pos0, pos1]), torch.cat([valid0, valid1]), height, width, model.stride
-        )
-        keypoint = superpoint_keypoint_loss(logits, target, cell_valid)
+        positive = torch.cat(superpoint_matchable(views0, views1, desc0, desc1, H, model.stride, tolerance))
+        target, cell_valid = cell_targets(positive, valid, height, width, model.stride)
+        keypoint = superpoint_keypoint_loss(out["score_logits"], target, cell_valid)
     total = desc + config.keypoint_weight * keypoint
-    valid = torch.cat([valid0, valid1])
-    positive_rate = torch.cat([pos0, pos1]).sum() / valid.sum().clamp(min=1)
     parts = {
         "loss": total.item(),
         "descriptor_loss": desc.item(),
         "keypoint_loss": keypoint.item(),
-        "matchable_fraction": positive_rate.item(),
+        "matchable_fraction": (positive.sum() / valid.sum().clamp(min=1)).item(),
     }
     return total, parts
 
@@ -448,10 +499,20 @@ def deterministic_algorithms() -> Iterator[None]:
 
 
 def initial_model(extractor: str, seed: int) -> ImageExtractor:
-    """The seeded random initialisation training starts from (global torch RNG left untouched)."""
+    """The seeded random initialisation training starts from (global torch RNG left untouched).
+
+    Convolutions get He-normal weights (fan-in, ReLU gain) and zero biases: PyTorch's default uniform
+    initialisation shrinks activations layer after layer, which leaves SuperPoint (no normalisation layers)
+    nearly unable to learn in a few hundred steps.
+    """
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        return new_image_extractor(extractor)
+        model = new_image_extractor(extractor)
+        for module in model.modules():
+            if isinstance(module, torch.nn.Conv2d):
+                torch.nn.init.kaiming_normal_(module.weight, nonlinearity="relu")
+                torch.nn.init.zeros_(module.bias)
+    return model
 
 
 def trained_label(config: TrainingConfig, seed: int) -> str:

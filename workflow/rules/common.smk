@@ -59,6 +59,12 @@ def params_json(*sections):
     )
 
 
+def official_weights(extractor):
+    """The user's official weights file for ``extractor`` (an input, so a new file reruns), or none."""
+    weights = CFG["extractors"][extractor]["weights"]
+    return [weights] if weights else []
+
+
 def image_extractor(extractor):
     return f"models/image/{extractor}.pt"
 

@@ -5,6 +5,7 @@
 rule image_extractor:
     input:
         frames=[rectified(s) for s in MVSEC_TRAIN],
+        official=lambda w: official_weights(w.extractor),
     output:
         model="models/image/{extractor}.pt",
         report="results/extractors/{extractor}_homography.csv",

@@ -4,6 +4,38 @@ type: object
 additionalProperties: false
 required: [preset, seed, mlflow, mvsec, synthetic, benchmark, extractors, lfd, evaluation]
 definitions:
+  extractor_weights:
+    type: object
+    additionalProperties: false
+    required: [weights]
+    properties:
+      weights: {type: [string, "null"], minLength: 1}
+  extractor_training:
+    type: object
+    additionalProperties: false
+    required: [steps, batch, crop, lr]
+    properties:
+      steps: {type: integer, minimum: 1}
+      batch: {type: integer, minimum: 1}
+      crop: {type: integer, minimum: 16, multipleOf: 8}
+      lr: {type: number, exclusiveMinimum: 0}
+  homography_ranges:
+    type: object
+    additionalProperties: false
+    required: [max_rotation_deg, scale, max_perspective, max_translation]
+    properties:
+      max_rotation_deg: {type: number, minimum: 0, maximum: 180}
+      scale: {type: array, minItems: 2, maxItems: 2, items: {type: number, exclusiveMinimum: 0}}
+      max_perspective: {type: number, minimum: 0, exclusiveMaximum: 1}
+      max_translation: {type: number, minimum: 0, maximum: 1}
+  photometric_noise:
+    type: object
+    additionalProperties: false
+    required: [brightness, contrast, noise_std]
+    properties:
+      brightness: {type: number, minimum: 0, maximum: 1}
+      contrast: {type: number, minimum: 0, maximum: 2}
+      noise_std: {type: number, minimum: 0, maximum: 1}
   representation: {type: string, enum: [voxel, stack, time_surface]}
   losses: {type: string, enum: [score, desc, score+desc, feats+score+desc]}
   dt_ms: {type: integer, minimum: 1, maximum: 10000}
@@ -129,7 +161,62 @@ properties:
               num_matches: {type: integer, minimum: 8}
           train_pairs: {type: integer, minimum: 0}
           train_overlap_min: {type: number, minimum: 0, maximum: 1}
-  extractors: {type: object}
+  extractors:
+    type: object
+    additionalProperties: false
+    required: [device, superpoint, silk, disk, images, training, homography_eval]
+    properties:
+      device: {type: string, enum: [auto, cpu, cuda]}
+      superpoint: {$ref: "#/definitions/extractor_weights"}
+      silk: {$ref: "#/definitions/extractor_weights"}
+      disk: {$ref: "#/definitions/extractor_weights"}
+      images:
+        type: object
+        additionalProperties: false
+        required: [train_photos, eval_photos, photo_max_side, frame_stride, eval_frame_fraction,
+                   eval_frames_per_sequence]
+        properties:
+          train_photos: {type: array, items: {type: string, pattern: "^[a-z_]+$"}, uniqueItems: true}
+          eval_photos: {type: array, items: {type: string, pattern: "^[a-z_]+$"}, uniqueItems: true}
+          photo_max_side: {type: integer, minimum: 32}
+          frame_stride: {type: integer, minimum: 1}
+          eval_frame_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+          eval_frames_per_sequence: {type: integer, minimum: 0}
+      training:
+        type: object
+        additionalProperties: false
+        required: [superpoint, silk, weight_decay, warmup_steps, temperature, keypoint_weight,
+                   match_tolerance_px, frame_probability, checkpoint_every, log_every, homography, photometric]
+        properties:
+          superpoint: {$ref: "#/definitions/extractor_training"}
+          silk: {$ref: "#/definitions/extractor_training"}
+          weight_decay: {type: number, minimum: 0}
+          warmup_steps: {type: integer, minimum: 0}
+          temperature: {type: number, exclusiveMinimum: 0}
+          keypoint_weight: {type: number, minimum: 0}
+          match_tolerance_px: {type: number, minimum: 0.5, maximum: 3}
+          frame_probability: {type: number, minimum: 0, maximum: 1}
+          checkpoint_every: {type: integer, minimum: 1}
+          log_every: {type: integer, minimum: 1}
+          homography: {$ref: "#/definitions/homography_ranges"}
+          photometric: {$ref: "#/definitions/photometric_noise"}
+      homography_eval:
+        type: object
+        additionalProperties: false
+        required: [num_pairs, height, width, k, border, nms_radius, thresholds, ransac_threshold_px,
+                   random_init, homography, photometric]
+        properties:
+          num_pairs: {type: integer, minimum: 1}
+          height: {type: integer, minimum: 32}
+          width: {type: integer, minimum: 32}
+          k: {type: integer, minimum: 1}
+          border: {type: integer, minimum: 0}
+          nms_radius: {type: integer, minimum: 0}
+          thresholds: {type: array, minItems: 1, items: {type: number, exclusiveMinimum: 0}}
+          ransac_threshold_px: {type: number, exclusiveMinimum: 0}
+          random_init: {type: boolean}
+          homography: {$ref: "#/definitions/homography_ranges"}
+          photometric: {$ref: "#/definitions/photometric_noise"}
   lfd:
     type: object
     additionalProperties: false
