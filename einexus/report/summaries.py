@@ -21,56 +21,13 @@ from pathlib import Path
 from typing import Any
 
 from einexus.errors import DataError
+from einexus.evaluate.summary import COMMON_COLUMNS, METRIC_COLUMNS
 from einexus.models.registry import DISPLAY_NAMES
 from einexus.tracking import metric_key, retry, tracking_uri
 
-BASE_COLUMNS = (
-    "dataset",
-    "task",
-    "extractor",
-    "method",
-    "matcher",
-    "representation",
-    "train_dt_ms",
-    "infer_dt_ms",
-    "losses",
-    "teacher_source",
-    "student_source",
-    "run_id",
-    "num_items",
-    "num_ok",
-    "failures",
-    "count_failures",
-)
-TASK_METRICS: dict[str, tuple[str, ...]] = {
-    "rpe": (
-        "rpe_inlier",
-        "rpe_ratio@5",
-        "rpe_ratio@10",
-        "rpe_ratio@20",
-        "rpe_auc@5",
-        "rpe_auc@10",
-        "rpe_auc@20",
-    ),
-    "similarity": (
-        "repeatability@1",
-        "repeatability@3",
-        "vdd@1",
-        "vdd@3",
-        "vda@1",
-        "vda@3",
-        "mma@1",
-        "mma@3",
-        "mr",
-        "he_inlier",
-        "he_ratio@3",
-        "he_ratio@5",
-        "he_ratio@10",
-        "he_auc@3",
-        "he_auc@5",
-        "he_auc@10",
-    ),
-}
+# the summary contract is the evaluation's own (``evaluate.summary``); read here, never restated
+BASE_COLUMNS = tuple(COMMON_COLUMNS)
+TASK_METRICS: dict[str, tuple[str, ...]] = {task: tuple(cols) for task, cols in METRIC_COLUMNS.items()}
 COUNT_COLUMNS = ("num_items", "num_ok")  # integers, logged as metrics too
 DT_COLUMNS = ("train_dt_ms", "infer_dt_ms")  # numbers, not cross-checked (they are run parameters)
 REL_TOL = 1e-6
