@@ -111,6 +111,7 @@ def _cmd_rpe(args: argparse.Namespace) -> None:
         _params(args.params),
         METHOD_SLUGS[args.method],
         args.extractor_file,
+        args.image_features,
         args.student,
         args.pairs,
         args.sequences,
@@ -128,12 +129,21 @@ def _cmd_similarity(args: argparse.Namespace) -> None:
         _params(args.params),
         METHOD_SLUGS[args.method],
         args.extractor_file,
+        args.image_features,
         args.student,
         args.sequences,
         args.infer_dt_ms,
         args.out,
         args.summary,
         args.run_id,
+    )
+
+
+def _cmd_image_features(args: argparse.Namespace) -> None:
+    from einexus.steps.evaluate import image_features_step
+
+    image_features_step(
+        _params(args.params), args.extractor_file, args.pairs, args.sequences, args.out, args.run_id
     )
 
 
@@ -226,6 +236,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
 
+    p = add("image-features", _cmd_image_features, "the image extractor's features on every evaluated frame")
+    p.add_argument("--params", required=True)
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--pairs", type=Path, required=True)
+    p.add_argument("--sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
     for name, func, help_ in (
         ("rpe", _cmd_rpe, "relative pose estimation over the pairs file, one method"),
         ("similarity", _cmd_similarity, "keypoint similarity of events vs. the image at the same time"),
@@ -234,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--params", required=True)
         p.add_argument("--method", required=True, choices=("image-image", "teacher-events", "ours"))
         p.add_argument("--extractor-file", type=Path, required=True)
+        p.add_argument("--image-features", type=Path, required=True, help="the image-features store")
         p.add_argument("--student", type=Path, default=None, help="the distilled student (method Ours)")
         if name == "rpe":
             p.add_argument("--pairs", type=Path, required=True)

@@ -29,6 +29,7 @@ from einexus.data.sequence import EventWindow
 from einexus.events import event_count_image, event_mask, represent
 from einexus.models.keypoints import detect, sample_descriptors
 from einexus.models.matchers import dual_softmax_mnn, mutual_nearest_neighbours
+from einexus.models.scores import detection_scores
 
 __all__ = [
     "DetectionConfig",
@@ -148,11 +149,13 @@ def extract_features(
 ) -> Features:
     """Features of a single image (batch of 1) from a model's output dict.
 
-    ``outputs["scores"]`` ``[1, 1, H, W]`` (or ``[1, H, W]``) go through ``keypoints.detect`` (border,
-    optional event ``mask`` ``[H, W]`` dilated 3x3 there, NMS, top-k of scores > 0); descriptors are
-    sampled from ``outputs["descriptors"]`` ``[1, D, h, w]`` at the keypoints with ``stride``.
+    Keypoints come from ``keypoints.detect`` (border, optional event ``mask`` ``[H, W]`` dilated 3x3
+    there, NMS, top-k of scores > 0) on ``detection_scores`` of ``outputs["score_logits"]``, the
+    unsaturated twin of ``outputs["scores"]``; their reported scores are the probabilities. Descriptors
+    are sampled from ``outputs["descriptors"]`` ``[1, D, h, w]`` at the keypoints with ``stride``.
     """
-    scores = outputs["scores"]
+    probabilities = outputs["scores"]
+    scores = detection_scores(outputs["score_logits"], stride, *probabilities.shape[-2:])
     desc = outputs["descriptors"]
     if scores.shape[0] != 1 or desc.shape[0] != 1:
         raise ValueError(f"extract_features takes a batch of one image, got {scores.shape[0]}")
@@ -168,9 +171,13 @@ def extract_features(
     if kpts.shape[0] == 0:
         return Features.empty(d)
     sampled = sample_descriptors(desc, kpts[None].to(desc.dtype), stride)[0]
+    pixels = kpts.floor().long()
     return Features(
         keypoints=kpts.float().cpu().numpy(),
-        scores=det.scores[0][valid].float().cpu().numpy(),
+        scores=probabilities.reshape(probabilities.shape[-2:])[pixels[:, 1], pixels[:, 0]]
+        .float()
+        .cpu()
+        .numpy(),
         descriptors=sampled.float().cpu().numpy(),
     )
 

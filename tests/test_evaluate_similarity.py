@@ -23,6 +23,7 @@ from einexus.features import (
     teacher_event_features,
 )
 from einexus.models.registry import new_image_extractor
+from einexus.models.scores import logits_to_scores
 
 torch.set_num_threads(1)
 
@@ -51,13 +52,28 @@ def grid_keypoints(n: int = 40, seed: int = 1) -> np.ndarray:
 # ------------------------------------------------------------------------------------ features
 
 
+def model_outputs(scores: torch.Tensor, descriptors: torch.Tensor, stride: int) -> dict:
+    """What a model with these full-res probabilities returns: the scores and logits that give them.
+
+    ``stride == 1``: the sigmoid's logit. ``stride 8``: per-cell log-probabilities, with a dustbin
+    taking the rest of each cell's mass. Zero probabilities are ``-inf`` logits.
+    """
+    if stride == 1:
+        logits = torch.log(scores) - torch.log1p(-scores)
+    else:
+        cells = F.pixel_unshuffle(scores, stride)
+        dustbin = (1 - cells.sum(1, keepdim=True)).clamp_min(1e-6)
+        logits = torch.log(torch.cat([cells, dustbin], 1))
+    return {"scores": scores, "score_logits": logits, "descriptors": descriptors}
+
+
 def test_extract_features_peaks_descriptors_and_mask():
     scores = torch.zeros(1, 1, H, W)
     scores[0, 0, 10, 20] = 0.9  # (x, y) = (20.5, 10.5)
     scores[0, 0, 30, 40] = 0.5
     scores[0, 0, 2, 30] = 1.0  # inside the 4-px border: removed
     desc = F.normalize(torch.randn(1, 16, H // 8, W // 8), dim=1)
-    out = {"scores": scores, "descriptors": desc}
+    out = model_outputs(scores, desc, 8)
     f = extract_features(out, stride=8, k=10, border=4, nms_radius=4)
     assert f.keypoints.dtype == np.float32 and f.descriptors.dtype == np.float32
     np.testing.assert_array_equal(f.keypoints, [[20.5, 10.5], [40.5, 30.5]])
@@ -80,12 +96,38 @@ def test_extract_features_stride_one_takes_the_pixel_descriptor():
     scores = torch.zeros(1, 1, H, W)
     scores[0, 0, 12, 17] = 1.0
     desc = F.normalize(torch.randn(1, 8, H, W), dim=1)
-    f = extract_features({"scores": scores, "descriptors": desc}, 1, 5, 4, 4)
+    f = extract_features(model_outputs(scores, desc, 1), 1, 5, 4, 4)
     np.testing.assert_allclose(f.descriptors[0], desc[0, :, 12, 17].numpy(), atol=1e-6)
 
 
+@pytest.mark.parametrize("stride", [1, 8])
+def test_saturated_probabilities_are_ranked_by_their_logits(stride):
+    """A confident detector saturates float32 probabilities at 1; ties must not fall to raster order.
+
+    DISK puts thousands of pixels at exactly 1.0, and ranking them by probability kept only the
+    image's top rows. The strongest logit, at the bottom of the map, must come first.
+    """
+    rows = [8, 20, 36]
+    if stride == 1:
+        logits = torch.full((1, 1, H, W), -30.0)
+        for r, v in zip(rows, [30.0, 40.0, 60.0], strict=True):
+            logits[0, 0, r, 20] = v
+    else:
+        logits = torch.full((1, 65, H // 8, W // 8), -30.0)
+        logits[:, 64] = 0.0
+        for r, v in zip(rows, [30.0, 40.0, 60.0], strict=True):
+            logits[0, (r % 8) * 8 + 4, r // 8, 2] = v  # pixel (row r, column 20)
+    scores = logits_to_scores(logits, stride, H, W)
+    assert int((scores == 1.0).sum()) == 3  # all three saturate
+    desc = F.normalize(torch.randn(1, 8, H // stride, W // stride), dim=1)
+    out = {"scores": scores, "score_logits": logits, "descriptors": desc}
+    f = extract_features(out, stride, 2, 4, 4)
+    np.testing.assert_array_equal(f.pixels, [[20, 36], [20, 20]])
+    np.testing.assert_allclose(f.scores, [1.0, 1.0])
+
+
 def test_zero_keypoints_are_a_value_not_an_error():
-    out = {"scores": torch.zeros(1, 1, H, W), "descriptors": torch.randn(1, 24, H // 8, W // 8)}
+    out = model_outputs(torch.zeros(1, 1, H, W), torch.randn(1, 24, H // 8, W // 8), 8)
     f = extract_features(out, 8, 100, 4, 4)
     assert len(f) == 0 and f.keypoints.shape == (0, 2) and f.descriptors.shape == (0, 24)
     assert MATCHER.match(f, features(grid_keypoints(5))).shape == (0, 2)

@@ -18,8 +18,9 @@ from einexus import tracking  # noqa: E402
 from einexus.benchmark import POSE_COLUMNS, write_pairs  # noqa: E402
 from einexus.data.sequence import Sequence  # noqa: E402
 from einexus.errors import DataError, EinexusError  # noqa: E402
-from einexus.evaluate import pose, similarity  # noqa: E402
+from einexus.evaluate import image_store, pose, similarity  # noqa: E402
 from einexus.evaluate.summary import SUMMARY_COLUMNS  # noqa: E402
+from einexus.features import DetectionConfig  # noqa: E402
 from einexus.geometry import relative_pose  # noqa: E402
 from einexus.models.event_extractor import EventExtractor  # noqa: E402
 from einexus.models.registry import new_image_extractor, save_image_extractor  # noqa: E402
@@ -102,7 +103,11 @@ def setup(tmp_path_factory):
         save_student(student, info, root / "student.pt")
         seqs = [write_tiny_sequence(root / f"seq_{k}.h5", f"seq_{k}", s) for s, k in enumerate("ab")]
         pairs = write_pairs_file(root / "pairs.csv", seqs)
-        yield {"root": root, "seqs": seqs, "pairs": pairs, "info": info}
+        images = root / "images.h5"  # num_frames 100: every eligible frame, whatever a test selects
+        steps.image_features_step(
+            params(num_frames=100), root / "superpoint.pt", pairs, seqs, images, root / "images.run_id"
+        )
+        yield {"root": root, "seqs": seqs, "pairs": pairs, "info": info, "images": images}
     mlflow.set_tracking_uri(previous)
 
 
@@ -134,23 +139,37 @@ def check_run(o: dict[str, Path], task: str) -> tuple[pd.DataFrame, pd.Series, m
 def test_rpe_ours_end_to_end(setup):
     o = outputs(setup["root"], "rpe_ours")
     steps.rpe_step(
-        params(), "Ours", setup["root"] / "superpoint.pt", setup["root"] / "student.pt", setup["pairs"],
-        setup["seqs"], 50, o["out"], o["summary"], o["run_id"],
-    )  # fmt: skip
+        params(),
+        "Ours",
+        setup["root"] / "superpoint.pt",
+        setup["images"],
+        setup["root"] / "student.pt",
+        setup["pairs"],
+        setup["seqs"],
+        50,
+        o["out"],
+        o["summary"],
+        o["run_id"],
+    )
     items, s, run = check_run(o, "rpe")
     assert list(items.columns) == steps.PAIR_COLUMNS + pose.METRIC_COLUMNS and len(items) == 12
     first = items[items["view0"] == 1]
     assert (first["status"] == "no_events").all() and np.isinf(first["pose_error"]).all()
     rest = items[items["view0"] != 1]
     assert (rest["num_events"] > 0).all() and set(rest["status"]) <= {
-        "ok", "no_keypoints", "too_few_matches", "ransac_failed",
-    }  # fmt: skip
+        "ok",
+        "no_keypoints",
+        "too_few_matches",
+        "ransac_failed",
+    }
     assert "no_events:2" in s["failures"] and s["count_failures"] == False  # noqa: E712
     assert (s["extractor"], s["method"], s["matcher"]) == ("superpoint", "Ours", "MNN")
     assert (s["representation"], s["train_dt_ms"], s["infer_dt_ms"]) == ("voxel", 100, 50)
     assert (s["losses"], s["teacher_source"], s["student_source"]) == (
-        "feats+score+desc", "test:superpoint", "trained:unit test",
-    )  # fmt: skip
+        "feats+score+desc",
+        "test:superpoint",
+        "trained:unit test",
+    )
     p = run.data.params
     assert (p["method"], p["dt_ms"], p["infer_dt_ms"], p["losses"]) == (
         "Ours",
@@ -165,9 +184,18 @@ def test_rpe_teacher_on_events_and_image_image(setup):
     root = setup["root"]
     o = outputs(root, "rpe_teacher")
     steps.rpe_step(
-        params(count_failures=True), "Teacher on events", root / "superpoint.pt", None, setup["pairs"],
-        setup["seqs"], 100, o["out"], o["summary"], o["run_id"],
-    )  # fmt: skip
+        params(count_failures=True),
+        "Teacher on events",
+        root / "superpoint.pt",
+        setup["images"],
+        None,
+        setup["pairs"],
+        setup["seqs"],
+        100,
+        o["out"],
+        o["summary"],
+        o["run_id"],
+    )
     items, s, run = check_run(o, "rpe")
     assert (s["representation"], s["train_dt_ms"], s["losses"], s["student_source"]) == (
         "count_image",
@@ -180,9 +208,18 @@ def test_rpe_teacher_on_events_and_image_image(setup):
 
     o = outputs(root, "rpe_image")
     steps.rpe_step(
-        params(), "Image-Image", root / "superpoint.pt", None, setup["pairs"], setup["seqs"], 100,
-        o["out"], o["summary"], o["run_id"],
-    )  # fmt: skip
+        params(),
+        "Image-Image",
+        root / "superpoint.pt",
+        setup["images"],
+        None,
+        setup["pairs"],
+        setup["seqs"],
+        100,
+        o["out"],
+        o["summary"],
+        o["run_id"],
+    )
     items, s, run = check_run(o, "rpe")
     assert "no_events" not in set(items["status"]) and items["num_events"].isna().all()
     assert (items["num_kpts0"] > 0).all() and s["infer_dt_ms"] == "" and s["representation"] == ""
@@ -195,9 +232,17 @@ def test_similarity_end_to_end_with_the_same_frames_for_every_dt(setup):
     for dt in (50, 200):
         o = outputs(root, f"sim_ours_{dt}")
         steps.similarity_step(
-            params(num_frames=6), "Ours", root / "superpoint.pt", root / "student.pt", setup["seqs"], dt,
-            o["out"], o["summary"], o["run_id"],
-        )  # fmt: skip
+            params(num_frames=6),
+            "Ours",
+            root / "superpoint.pt",
+            setup["images"],
+            root / "student.pt",
+            setup["seqs"],
+            dt,
+            o["out"],
+            o["summary"],
+            o["run_id"],
+        )
         items, s, _ = check_run(o, "similarity")
         assert list(items.columns) == steps.FRAME_COLUMNS + similarity.METRIC_COLUMNS
         assert len(items) == 6 and s["infer_dt_ms"] == dt
@@ -211,9 +256,17 @@ def test_similarity_end_to_end_with_the_same_frames_for_every_dt(setup):
 
     o = outputs(root, "sim_teacher")
     steps.similarity_step(
-        params(num_frames=3), "Teacher on events", root / "superpoint.pt", None, setup["seqs"], 100,
-        o["out"], o["summary"], o["run_id"],
-    )  # fmt: skip
+        params(num_frames=3),
+        "Teacher on events",
+        root / "superpoint.pt",
+        setup["images"],
+        None,
+        setup["seqs"],
+        100,
+        o["out"],
+        o["summary"],
+        o["run_id"],
+    )
     items, s, _ = check_run(o, "similarity")
     assert len(items) == 3 and s["method"] == "Teacher on events"
     ok = items[items["status"] == "ok"]
@@ -249,28 +302,58 @@ def test_feature_cache_computes_once_and_forgets_after_the_last_use():
 def test_bad_calls_are_one_line_errors(setup, tmp_path):
     root = setup["root"]
     o = outputs(tmp_path, "bad")
-    ext, stu = root / "superpoint.pt", root / "student.pt"
+    ext, stu, images = root / "superpoint.pt", root / "student.pt", setup["images"]
     with pytest.raises(EinexusError, match="unknown method"):
-        steps.similarity_step(params(), "Image-Image", ext, None, setup["seqs"], 50, *o.values())
+        steps.similarity_step(params(), "Image-Image", ext, images, None, setup["seqs"], 50, *o.values())
     with pytest.raises(EinexusError, match="needs a student file"):
-        steps.rpe_step(params(), "Ours", ext, None, setup["pairs"], setup["seqs"], 50, *o.values())
+        steps.rpe_step(params(), "Ours", ext, images, None, setup["pairs"], setup["seqs"], 50, *o.values())
     with pytest.raises(EinexusError, match="takes no student file"):
         steps.rpe_step(
-            params(), "Teacher on events", ext, stu, setup["pairs"], setup["seqs"], 50, *o.values()
+            params(), "Teacher on events", ext, images, stu, setup["pairs"], setup["seqs"], 50, *o.values()
         )
     other = new_image_extractor("superpoint")
     other.weights_source = "official:other.pth"
     save_image_extractor(other, "superpoint", tmp_path / "other.pt")
     with pytest.raises(DataError, match="distilled from teacher weights"):
         steps.rpe_step(
-            params(), "Ours", tmp_path / "other.pt", stu, setup["pairs"], setup["seqs"], 50, *o.values()
+            params(),
+            "Ours",
+            tmp_path / "other.pt",
+            images,
+            stu,
+            setup["pairs"],
+            setup["seqs"],
+            50,
+            *o.values(),
+        )
+    with pytest.raises(DataError, match="made with weights 'test:superpoint'"):
+        steps.rpe_step(
+            params(),
+            "Teacher on events",
+            tmp_path / "other.pt",
+            images,
+            None,
+            setup["pairs"],
+            setup["seqs"],
+            50,
+            *o.values(),
+        )
+    with pytest.raises(DataError, match="made with k=64, but the evaluation uses 32"):
+        bad = params()
+        bad["evaluation"]["k"] = 32
+        steps.rpe_step(bad, "Image-Image", ext, images, None, setup["pairs"], setup["seqs"], 50, *o.values())
+    with pytest.raises(DataError, match="not a readable HDF5 file"):
+        steps.rpe_step(
+            params(), "Image-Image", ext, setup["pairs"], None, setup["pairs"], setup["seqs"], 50, *o.values()
         )
     with pytest.raises(DataError, match="not among the test sequence files"):
-        steps.rpe_step(params(), "Image-Image", ext, None, setup["pairs"], setup["seqs"][:1], 50, *o.values())
+        steps.rpe_step(
+            params(), "Image-Image", ext, images, None, setup["pairs"], setup["seqs"][:1], 50, *o.values()
+        )
     assert not any(p.exists() for p in o.values())
 
 
-def test_rpe_computes_each_frame_and_window_once(setup, monkeypatch):
+def test_image_side_is_computed_once_per_frame_and_event_windows_once_per_job(setup, monkeypatch, tmp_path):
     root = setup["root"]
     calls: Counter = Counter()
 
@@ -281,18 +364,35 @@ def test_rpe_computes_each_frame_and_window_once(setup, monkeypatch):
 
         return wrapper
 
-    monkeypatch.setattr(steps, "image_features", counting("image", steps.image_features))
+    monkeypatch.setattr(image_store, "image_features", counting("image", image_store.image_features))
     monkeypatch.setattr(steps, "student_event_features", counting("events", steps.student_event_features))
+    store = tmp_path / "images.h5"
+    steps.image_features_step(
+        params(num_frames=3), root / "superpoint.pt", setup["pairs"], setup["seqs"], store, tmp_path / "id"
+    )
+    # per sequence, pair frames 1, 3, 5, 7 and 4, 6, 8, 9, 10, 11; three similarity frames fall among them
+    with Sequence.open(setup["seqs"][0]) as a, Sequence.open(setup["seqs"][1]) as b:
+        sim = steps.select_frames({"seq_a": a, "seq_b": b}, 3, 0.2)
+    assert set(sim) <= {(s, i) for s in ("seq_a", "seq_b") for i in (1, 3, 4, 5, 6, 7, 8, 9, 10, 11)}
+    assert calls == {"image": 20}
+    run = mlflow.MlflowClient().get_run((tmp_path / "id").read_text().strip())
+    assert run.data.metrics["num_frames"] == 20 and run.data.params["weights_source"] == "test:superpoint"
+    calls.clear()
     o = outputs(root, "rpe_count")
     steps.rpe_step(
-        params(), "Ours", root / "superpoint.pt", root / "student.pt", setup["pairs"], setup["seqs"], 50,
-        o["out"], o["summary"], o["run_id"],
-    )  # fmt: skip
-    # per sequence: images 4, 6, 8, 9, 10, 11 and event windows at frames 1, 3, 5, 7 (1 is empty)
-    assert calls == {"image": 12, "events": 8}
-    calls.clear()
-    steps.rpe_step(
-        params(), "Image-Image", root / "superpoint.pt", None, setup["pairs"], setup["seqs"], 50,
-        o["out"], o["summary"], o["run_id"],
-    )  # fmt: skip
-    assert calls == {"image": 20}  # frames 1, 3, 5, 7 and 4, 6, 8, 9, 10, 11 of each sequence
+        params(),
+        "Ours",
+        root / "superpoint.pt",
+        store,
+        root / "student.pt",
+        setup["pairs"],
+        setup["seqs"],
+        50,
+        o["out"],
+        o["summary"],
+        o["run_id"],
+    )
+    assert calls == {"events": 8}  # windows at frames 1, 3, 5, 7 of each sequence (1 is empty)
+    with image_store.ImageFeatureStore.open(store, "test:superpoint", DetectionConfig(k=64)) as opened:
+        with pytest.raises(DataError, match="no features of frame 2 of sequence 'seq_a'"):
+            opened.get("seq_a", 2)

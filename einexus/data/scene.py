@@ -63,7 +63,7 @@ def random_scene(rng: np.random.Generator, kind: str = "indoor", num_boxes: int 
         los.append(lo)
         his.append(hi)
     n = len(los)
-    num_textures = 12
+    num_textures = 18
     light = np.array([0.3, -0.5, 0.8])
     light /= np.linalg.norm(light)
     normals = np.array([[-1, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, -1], [0, 0, 1]], dtype=float)
@@ -75,7 +75,7 @@ def random_scene(rng: np.random.Generator, kind: str = "indoor", num_boxes: int 
         lo=np.array(los),
         hi=np.array(his),
         texture=rng.integers(0, num_textures, (n, 6)),
-        scale=rng.uniform(0.5, 1.6, (n, 6)) * (1.0 if kind == "indoor" else 2.5),  # metres per tile
+        scale=rng.uniform(0.8, 2.0, (n, 6)) * (1.0 if kind == "indoor" else 2.5),  # metres per tile
         offset=rng.uniform(0, 1, (n, 6, 2)),
         shade=np.clip(shade, 0.2, 1.0),
         atlas=build_atlas(rng, num_textures),

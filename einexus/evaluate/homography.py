@@ -37,6 +37,7 @@ from einexus.evaluate.metrics import (
 from einexus.models.checkpoints import ImageExtractor
 from einexus.models.keypoints import detect, sample_descriptors
 from einexus.models.matchers import mutual_nearest_neighbours
+from einexus.models.scores import detection_scores
 from einexus.train.homographies import (
     HomographyRanges,
     PhotometricNoise,
@@ -128,7 +129,8 @@ def extractor_method(name: str, model: ImageExtractor, config: EvalConfig) -> Me
         images = torch.from_numpy(np.stack([view0, view1]))[:, None].to(device)
         with torch.no_grad():
             out = model(images)
-            found = detect(out["scores"], config.k, border=config.border, nms_radius=config.nms_radius)
+            ranking = detection_scores(out["score_logits"], model.stride, *out["scores"].shape[-2:])
+            found = detect(ranking, config.k, border=config.border, nms_radius=config.nms_radius)
             desc = sample_descriptors(out["descriptors"], found.keypoints, model.stride)
             kpts = [found.keypoints[i][found.mask[i]] for i in range(2)]
             descs = [desc[i][found.mask[i]] for i in range(2)]

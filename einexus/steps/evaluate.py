@@ -8,8 +8,9 @@ A job evaluates one method with one image extractor E_I at one inference window 
 
 Side 1 is always E_I on the other frame. Both event methods restrict detection to the 3x3-dilated event
 mask. Outputs: the per-item CSV (one row per pair or frame, with a ``status``), the one-row summary CSV
-(``einexus.evaluate.summary``), and ``run_id``. Image-side features are computed once per frame and job and
-dropped after their last use, event-side features once per (sequence, window end).
+(``einexus.evaluate.summary``), and ``run_id``. Image-side features are computed once per extractor by
+``image_features_step`` (``einexus.evaluate.image_store``) and read by every job; event-side features once
+per job and (sequence, window end).
 """
 
 from __future__ import annotations
@@ -30,12 +31,12 @@ from einexus.benchmark import POSE_COLUMNS, read_pairs
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate import pose, similarity
+from einexus.evaluate.image_store import ImageFeatureStore, write_image_features
 from einexus.evaluate.summary import summarize, summary_metrics
 from einexus.features import (
     DetectionConfig,
     Features,
     MatcherConfig,
-    image_features,
     student_event_features,
     teacher_event_features,
 )
@@ -90,6 +91,7 @@ class Evaluator:
     method: str
     extractor: str
     teacher: Any
+    images: ImageFeatureStore
     student: Any | None
     info: StudentInfo | None
     detection: DetectionConfig
@@ -104,6 +106,7 @@ class Evaluator:
         task: str,
         method: str,
         extractor_file: Path,
+        image_features_file: Path,
         student_file: Path | None,
         infer_dt_ms: int,
     ) -> Evaluator:
@@ -132,13 +135,15 @@ class Evaluator:
         dt = None if method == IMAGE_IMAGE else int(infer_dt_ms)
         if dt is not None and dt <= 0:
             raise EinexusError(f"evaluate {task}: infer_dt_ms must be positive, got {infer_dt_ms}")
+        detection = DetectionConfig.from_params(evaluation)
         return cls(
             method=method,
             extractor=name,
             teacher=teacher,
+            images=ImageFeatureStore.open(image_features_file, teacher.weights_source, detection),
             student=student,
             info=info,
-            detection=DetectionConfig.from_params(evaluation),
+            detection=detection,
             matcher=MatcherConfig.from_params(evaluation),
             min_matches=int(evaluation.get("min_matches", 5)),
             infer_dt_ms=dt,
@@ -148,8 +153,8 @@ class Evaluator:
     def event_based(self) -> bool:
         return self.method != IMAGE_IMAGE
 
-    def image_side(self, seq: Sequence, index: int) -> Features:
-        return image_features(self.teacher, seq.image(int(index)), self.detection)
+    def image_side(self, sequence: str, index: int) -> Features:
+        return self.images.get(sequence, index)
 
     def event_side(self, seq: Sequence, t_end: float) -> tuple[Features, int]:
         """Features of the events in ``[t_end - infer_dt, t_end)`` and their number.
@@ -292,25 +297,19 @@ def _read_rpe_pairs(path: Path, seqs: dict[str, Sequence]) -> pd.DataFrame:
 
 def evaluate_rpe(ev: Evaluator, pairs: pd.DataFrame, seqs: dict[str, Sequence]) -> pd.DataFrame:
     """One row per pair: the pair's identity columns and ``pose.METRIC_COLUMNS``."""
-    image_keys = [(s, int(i)) for s, i in zip(pairs["sequence"], pairs["image1_index"], strict=True)]
-    if not ev.event_based:
-        image_keys += [(s, int(i)) for s, i in zip(pairs["sequence"], pairs["image0_index"], strict=True)]
-    images = FeatureCache(Counter(image_keys))
     event_keys = [(s, float(t)) for s, t in zip(pairs["sequence"], pairs["event_t"], strict=True)]
     events = FeatureCache(Counter(event_keys) if ev.event_based else Counter())
     rows = []
     with _progress(len(pairs), f"rpe {ev.extractor} {ev.method}") as bar:
         for rec in pairs.to_dict("records"):
-            seq = seqs[rec["sequence"]]
             s = rec["sequence"]
-            i1 = int(rec["image1_index"])
-            f1 = images.get((s, i1), lambda seq=seq, i1=i1: ev.image_side(seq, i1))
+            seq = seqs[s]
+            f1 = ev.image_side(s, int(rec["image1_index"]))
             if ev.event_based:
                 t = float(rec["event_t"])
                 f0, n_events = events.get((s, t), lambda seq=seq, t=t: ev.event_side(seq, t))
             else:
-                i0 = int(rec["image0_index"])
-                f0, n_events = images.get((s, i0), lambda seq=seq, i0=i0: ev.image_side(seq, i0)), None
+                f0, n_events = ev.image_side(s, int(rec["image0_index"])), None
             T = np.array([rec[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
             metrics = pose.evaluate_pair(
                 f0, f1, seq.K, seq.K, T, ev.matcher, ev.min_matches, num_events=n_events
@@ -324,6 +323,7 @@ def rpe_step(
     params: dict,
     method: str,
     extractor_file: Path,
+    image_features_file: Path,
     student_file: Path | None,
     pairs: Path,
     sequences: list[Path],
@@ -334,10 +334,11 @@ def rpe_step(
 ) -> None:
     """Relative pose estimation on the MVSEC-RPE pairs: per-pair CSV ``out``, one-row ``summary``."""
     task = "rpe"
-    ev = Evaluator.load(params, task, method, extractor_file, student_file, infer_dt_ms)
+    ev = Evaluator.load(params, task, method, extractor_file, image_features_file, student_file, infer_dt_ms)
     seed = params.get("seed")
     tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
     with contextlib.ExitStack() as stack:
+        stack.enter_context(ev.images)
         seqs = _open_sequences(stack, sequences)
         pair_table = _read_rpe_pairs(Path(pairs), seqs)
         with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:
@@ -368,6 +369,19 @@ def select_frames(seqs: dict[str, Sequence], num_frames: int, max_dt_s: float) -
     return [pool[k] for k in picks]
 
 
+def similarity_frames(params: dict, seqs: dict[str, Sequence]) -> list[tuple[str, int]]:
+    """The frames of the similarity evaluation (``select_frames`` with the config's count and window)."""
+    cfg = params["evaluation"]["similarity"]
+    max_dt_ms = max(int(d) for d in cfg["infer_dt_ms"])
+    frames = select_frames(seqs, int(cfg["num_frames"]), max_dt_ms / 1000.0)
+    if not frames:
+        raise EinexusError(
+            f"evaluate similarity: no frame of {', '.join(seqs) or 'the test sequences'} has "
+            f"{max_dt_ms} ms of events before it"
+        )
+    return frames
+
+
 def evaluate_similarity(
     ev: Evaluator, frames: list[tuple[str, int]], seqs: dict[str, Sequence]
 ) -> pd.DataFrame:
@@ -378,7 +392,7 @@ def evaluate_similarity(
             seq = seqs[name]
             t = float(seq.image_t[index])
             f0, n_events = ev.event_side(seq, t)
-            f1 = ev.image_side(seq, index) if n_events else Features.empty(f0.descriptor_dim)
+            f1 = ev.image_side(name, index) if n_events else Features.empty(f0.descriptor_dim)
             metrics = similarity.evaluate_frame(
                 f0, f1, seq.width, seq.height, ev.matcher, ev.min_matches, num_events=n_events
             )
@@ -391,6 +405,7 @@ def similarity_step(
     params: dict,
     method: str,
     extractor_file: Path,
+    image_features_file: Path,
     student_file: Path | None,
     sequences: list[Path],
     infer_dt_ms: int,
@@ -400,27 +415,44 @@ def similarity_step(
 ) -> None:
     """Event-vs-image similarity on frames of the test sequences: per-frame CSV ``out``, ``summary``."""
     task = "similarity"
-    ev = Evaluator.load(params, task, method, extractor_file, student_file, infer_dt_ms)
-    cfg = params["evaluation"]["similarity"]
-    max_dt_ms = max(int(d) for d in cfg["infer_dt_ms"])
+    ev = Evaluator.load(params, task, method, extractor_file, image_features_file, student_file, infer_dt_ms)
     seed = params.get("seed")
     tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
     with contextlib.ExitStack() as stack:
+        stack.enter_context(ev.images)
         seqs = _open_sequences(stack, sequences)
-        frames = select_frames(seqs, int(cfg["num_frames"]), max_dt_ms / 1000.0)
-        if not frames:
-            raise EinexusError(
-                f"evaluate similarity: no frame of {', '.join(seqs) or 'the test sequences'} has "
-                f"{max_dt_ms} ms of events before it"
-            )
+        frames = similarity_frames(params, seqs)
         with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:
             items = evaluate_similarity(ev, frames, seqs)
             _finish(run, ev, task, items, params, Path(out), Path(summary))
 
 
+# ------------------------------------------------------------------------------------ image side
+
+
+def image_features_step(
+    params: dict, extractor_file: Path, pairs: Path, sequences: list[Path], out: Path, run_id: Path
+) -> None:
+    """E_I's features on every frame that RPE (both pair sides) or the similarity evaluation reads."""
+    name, teacher = load_image_extractor(extractor_file)
+    detection = DetectionConfig.from_params(params["evaluation"])
+    run_params = {"extractor": name, "weights_source": teacher.weights_source, **params}
+    tags = {"rule": "image_features", **provenance(params, params.get("seed"))}
+    with contextlib.ExitStack() as stack:
+        seqs = _open_sequences(stack, sequences)
+        table = _read_rpe_pairs(Path(pairs), seqs)
+        frames = similarity_frames(params, seqs)
+        for side in ("image0_index", "image1_index"):
+            frames += [(s, int(i)) for s, i in zip(table["sequence"], table[side], strict=True)]
+        with job_run("evaluate", f"image_features/{name}", run_params, tags, run_id) as run:
+            count = write_image_features(Path(out), teacher, seqs, frames, detection, teacher.weights_source)
+            run.log_metrics({"num_frames": count})
+
+
 __all__ = [
     "METHODS",
     "FeatureCache",
+    "image_features_step",
     "rpe_step",
     "select_frames",
     "similarity_step",

@@ -26,6 +26,7 @@ MVSEC_RAW = CFG["mvsec"]["raw_dir"]
 MVSEC_TRAIN = CFG["mvsec"]["train"]
 MVSEC_TEST = CFG["mvsec"]["test"]
 MVSEC_PAIRS = "data/benchmarks/mvsec_rpe.csv"
+IMAGE_FEATURES = "data/features/mvsec/{extractor}_images.h5"
 
 
 wildcard_constraints:

@@ -1,10 +1,33 @@
 # Evaluation: one job per {task, extractor, method}; a per-pair (or per-frame) CSV and a one-row summary.
 # Methods: image-image (RPE only), teacher-events (the teacher on event-count images), ours-{student}.
+# The image side (E_I on the frames) is computed once per extractor by image_features and read by all.
+
+
+rule image_features:
+    input:
+        model=image_extractor("{extractor}"),
+        pairs=MVSEC_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        store=IMAGE_FEATURES,
+        run_id=IMAGE_FEATURES + ".run_id",
+    params:
+        cfg=lambda w: params_json("evaluation"),
+    log:
+        "logs/evaluate/image_features_{extractor}.log",
+    benchmark:
+        "logs/bench/image_features_{extractor}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} image-features --params {params.cfg:q} --extractor-file {input.model}"
+        " --pairs {input.pairs} --sequences {input.sequences} --out {output.store} --run-id {output.run_id}"
+        " &> {log}"
 
 
 rule rpe_reference:
     input:
         model=image_extractor("{extractor}"),
+        images=IMAGE_FEATURES,
         pairs=MVSEC_PAIRS,
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
@@ -19,7 +42,8 @@ rule rpe_reference:
     threads: 1
     shell:
         "einexus --threads {threads} rpe --params {params.cfg:q} --method {wildcards.method}"
-        " --extractor-file {input.model} --pairs {input.pairs} --sequences {input.sequences}"
+        " --extractor-file {input.model} --image-features {input.images} --pairs {input.pairs}"
+        " --sequences {input.sequences}"
         " --infer-dt-ms {params.infer_dt_ms} --out {output.per_item} --summary {output.summary} --run-id {output.run_id}"
         " &> {log}"
 
@@ -27,6 +51,7 @@ rule rpe_reference:
 rule rpe_ours:
     input:
         model=image_extractor("{extractor}"),
+        images=IMAGE_FEATURES,
         student=student("{extractor}", "{student}"),
         pairs=MVSEC_PAIRS,
         sequences=[rectified(s) for s in MVSEC_TEST],
@@ -42,7 +67,8 @@ rule rpe_ours:
     threads: 1
     shell:
         "einexus --threads {threads} rpe --params {params.cfg:q} --method ours"
-        " --extractor-file {input.model} --student {input.student} --pairs {input.pairs}"
+        " --extractor-file {input.model} --image-features {input.images} --student {input.student}"
+        " --pairs {input.pairs}"
         " --sequences {input.sequences} --infer-dt-ms {params.infer_dt_ms} --out {output.per_item:q}"
         " --summary {output.summary:q} --run-id {output.run_id:q} &> {log:q}"
 
@@ -50,6 +76,7 @@ rule rpe_ours:
 rule similarity_reference:
     input:
         model=image_extractor("{extractor}"),
+        images=IMAGE_FEATURES,
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
         **eval_outputs("similarity", "{method}_infer{dt_ms}_mnn"),
@@ -62,13 +89,15 @@ rule similarity_reference:
     threads: 1
     shell:
         "einexus --threads {threads} similarity --params {params.cfg:q} --method {wildcards.method}"
-        " --extractor-file {input.model} --sequences {input.sequences} --infer-dt-ms {wildcards.dt_ms}"
+        " --extractor-file {input.model} --image-features {input.images} --sequences {input.sequences}"
+        " --infer-dt-ms {wildcards.dt_ms}"
         " --out {output.per_item} --summary {output.summary} --run-id {output.run_id} &> {log}"
 
 
 rule similarity_ours:
     input:
         model=image_extractor("{extractor}"),
+        images=IMAGE_FEATURES,
         student=student("{extractor}", "{student}"),
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
@@ -82,6 +111,7 @@ rule similarity_ours:
     threads: 1
     shell:
         "einexus --threads {threads} similarity --params {params.cfg:q} --method ours"
-        " --extractor-file {input.model} --student {input.student} --sequences {input.sequences}"
+        " --extractor-file {input.model} --image-features {input.images} --student {input.student}"
+        " --sequences {input.sequences}"
         " --infer-dt-ms {wildcards.dt_ms} --out {output.per_item:q} --summary {output.summary:q}"
         " --run-id {output.run_id:q} &> {log:q}"

@@ -1,0 +1,117 @@
+"""The image side of every evaluation, computed once per image extractor and read by every job.
+
+Why: a full-resolution teacher costs 1 to 2 s per frame on a CPU (SiLK, DISK), and the three RPE methods
+and every similarity job of one extractor match against the same frames. The store holds E_I's keypoints,
+scores and descriptors on each test frame that the pairs file or the similarity frame selection names,
+and records the weights and detection settings that made them, so that a job cannot read features made
+under another configuration.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from einexus.data.sequence import Sequence
+from einexus.errors import DataError
+from einexus.features import DetectionConfig, Features, image_features
+from einexus.io import atomic_path
+
+FORMAT = "einexus-image-features/1"
+DETECTION_ATTRS = ("k", "border", "nms_radius")
+
+
+def _key(sequence: str, image_index: int) -> str:
+    return f"{sequence}/{int(image_index)}"
+
+
+def write_image_features(
+    path: Path,
+    model: nn.Module,
+    sequences: dict[str, Sequence],
+    frames: list[tuple[str, int]],
+    detection: DetectionConfig,
+    weights_source: str,
+) -> int:
+    """E_I's features on each distinct frame, written atomically; returns the number of frames."""
+    distinct = sorted({(s, int(i)) for s, i in frames})
+    with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as h5:
+        h5.attrs["format"] = FORMAT
+        h5.attrs["weights_source"] = weights_source
+        for name in DETECTION_ATTRS:
+            h5.attrs[name] = int(getattr(detection, name))
+        for s, i in tqdm(distinct, desc="image features", unit="frame", mininterval=10):
+            with torch.inference_mode():
+                f = image_features(model, sequences[s].image(i), detection)
+            group = h5.create_group(_key(s, i))
+            group["keypoints"] = f.keypoints
+            group["scores"] = f.scores
+            group["descriptors"] = f.descriptors
+    return len(distinct)
+
+
+class ImageFeatureStore:
+    """Read access to a file of ``write_image_features``, checked against what the job expects."""
+
+    def __init__(self, h5: h5py.File, path: Path):
+        self._h5 = h5
+        self.path = path
+
+    @classmethod
+    def open(cls, path: Path, weights_source: str, detection: DetectionConfig) -> ImageFeatureStore:
+        path = Path(path)
+        try:
+            h5 = h5py.File(path, "r")
+        except (OSError, ValueError) as error:
+            raise DataError(path, f"not a readable HDF5 file ({type(error).__name__})") from None
+        store = cls(h5, path)
+        try:
+            store._check(weights_source, detection)
+        except DataError:
+            h5.close()
+            raise
+        return store
+
+    def _check(self, weights_source: str, detection: DetectionConfig) -> None:
+        attrs = self._h5.attrs
+        if attrs.get("format") != FORMAT:
+            raise DataError(self.path, f"not an image-feature store (format {attrs.get('format')!r})")
+        made_with = attrs.get("weights_source")
+        if made_with != weights_source:
+            raise DataError(
+                self.path, f"made with weights {made_with!r}, but the extractor holds {weights_source!r}"
+            )
+        for name in DETECTION_ATTRS:
+            if int(attrs.get(name, -1)) != int(getattr(detection, name)):
+                raise DataError(
+                    self.path,
+                    f"made with {name}={attrs.get(name)}, but the evaluation uses {getattr(detection, name)}",
+                )
+
+    def get(self, sequence: str, image_index: int) -> Features:
+        key = _key(sequence, image_index)
+        if key not in self._h5:
+            raise DataError(self.path, f"no features of frame {int(image_index)} of sequence {sequence!r}")
+        group = self._h5[key]
+        try:
+            return Features(
+                np.asarray(group["keypoints"], np.float32),
+                np.asarray(group["scores"], np.float32),
+                np.asarray(group["descriptors"], np.float32),
+            )
+        except KeyError as error:
+            raise DataError(self.path, f"frame {key} lacks {error.args[0]!r}") from None
+
+    def close(self) -> None:
+        self._h5.close()
+
+    def __enter__(self) -> ImageFeatureStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
