@@ -14,6 +14,7 @@ include: "workflow/rules/benchmark.smk"
 include: "workflow/rules/extractors.smk"
 include: "workflow/rules/lfd.smk"
 include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/lightglue.smk"
 include: "workflow/rules/tables.smk"
 
 

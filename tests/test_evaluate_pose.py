@@ -134,7 +134,7 @@ def test_rpe_summary_from_a_crafted_table():
     }
     s = summarize(crafted_pairs(), "rpe", meta, count_failures=False)
     assert list(s.columns) == SUMMARY_COLUMNS["rpe"]
-    assert list(s.columns[16:]) == [
+    assert list(s.columns[17:]) == [
         "rpe_inlier", "rpe_ratio@5", "rpe_ratio@10", "rpe_ratio@20", "rpe_auc@5", "rpe_auc@10", "rpe_auc@20",
     ]  # fmt: skip
     r = s.iloc[0]

@@ -258,10 +258,10 @@ def test_similarity_summary_from_a_crafted_table():
     meta = {"dataset": "mvsec", "extractor": "silk", "method": "Ours", "matcher": "MNN", "run_id": "abc"}
     s = summarize(crafted_frames(), "similarity", meta, count_failures=False)
     assert list(s.columns) == SUMMARY_COLUMNS["similarity"]
-    assert list(s.columns[:16]) == [
+    assert list(s.columns[:17]) == [
         "dataset", "task", "extractor", "method", "matcher", "representation", "train_dt_ms",
-        "infer_dt_ms", "losses", "teacher_source", "student_source", "run_id", "num_items", "num_ok",
-        "failures", "count_failures",
+        "infer_dt_ms", "losses", "teacher_source", "student_source", "matcher_source", "run_id", "num_items",
+        "num_ok", "failures", "count_failures",
     ]  # fmt: skip
     r = s.iloc[0]
     assert (r["task"], r["extractor"], r["run_id"], r["representation"]) == ("similarity", "silk", "abc", "")

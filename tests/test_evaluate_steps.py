@@ -12,19 +12,15 @@ import torch
 
 mlflow = pytest.importorskip("mlflow")
 
-from tiny_sequences import EVENTS_FROM, FRAME_T, write_tiny_sequence  # noqa: E402
+from tiny_sequences import EVENTS_FROM, FRAME_T, save_tiny_models, write_tiny_pairs, write_tiny_sequence  # noqa: E402
 
 from einexus import tracking  # noqa: E402
-from einexus.benchmark import POSE_COLUMNS, write_pairs  # noqa: E402
 from einexus.data.sequence import Sequence  # noqa: E402
 from einexus.errors import DataError, EinexusError  # noqa: E402
 from einexus.evaluate import image_store, pose, similarity  # noqa: E402
 from einexus.evaluate.summary import SUMMARY_COLUMNS  # noqa: E402
 from einexus.features import DetectionConfig  # noqa: E402
-from einexus.geometry import relative_pose  # noqa: E402
-from einexus.models.event_extractor import EventExtractor  # noqa: E402
 from einexus.models.registry import new_image_extractor, save_image_extractor  # noqa: E402
-from einexus.models.student_io import StudentInfo, save_student  # noqa: E402
 from einexus.steps import evaluate as steps  # noqa: E402
 
 torch.set_num_threads(1)
@@ -49,27 +45,6 @@ def params(num_frames: int = 6, count_failures: bool = False) -> dict:
     }
 
 
-def write_pairs_file(path: Path, seqs: list[Path]) -> Path:
-    rows = []
-    for p in seqs:
-        with Sequence.open(p) as seq:
-            for i, j in [(1, 4), (3, 6), (3, 8), (5, 9), (7, 10), (7, 11)]:  # frame 1: window before events
-                T = relative_pose(seq.T_w_c[i], seq.T_w_c[j])
-                row = {
-                    "sequence": p.stem,
-                    "view0": i,
-                    "view1": j,
-                    "event_t": seq.image_t[i],
-                    "image_t": seq.image_t[j],
-                    "image0_index": i,
-                    "image1_index": j,
-                    "overlap": 0.5,
-                }
-                rows.append(row | dict(zip(POSE_COLUMNS, T.ravel().tolist(), strict=True)))
-    write_pairs(pd.DataFrame(rows), path, {"rule": "test"})
-    return path
-
-
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
     root = tmp_path_factory.mktemp("evaluate")
@@ -79,30 +54,9 @@ def setup(tmp_path_factory):
         mp.setenv("TQDM_MININTERVAL", "0")
         mp.chdir(root)
         tracking.init_tracking(root / "artifacts", stages=("evaluate",))
-        torch.manual_seed(0)
-        teacher = new_image_extractor("superpoint")
-        teacher.weights_source = "test:superpoint"
-        save_image_extractor(teacher, "superpoint", root / "superpoint.pt")
-        student = EventExtractor.for_teacher(
-            teacher, in_channels=NUM_BINS, stage_channels=(8, 8, 16), detector_channels=16
-        )
-        info = StudentInfo(
-            extractor="superpoint",
-            teacher_source="test:superpoint",
-            student_source="trained:unit test",
-            representation="voxel",
-            num_bins=NUM_BINS,
-            dt_ms=100,
-            losses=("feats", "score", "desc"),
-            stride=student.stride,
-            descriptor_dim=student.descriptor_dim,
-            feat_channels=student.feat_channels,
-            detector_channels=16,
-            stage_channels=(8, 8, 16),
-        )
-        save_student(student, info, root / "student.pt")
+        info = save_tiny_models(root, NUM_BINS)
         seqs = [write_tiny_sequence(root / f"seq_{k}.h5", f"seq_{k}", s) for s, k in enumerate("ab")]
-        pairs = write_pairs_file(root / "pairs.csv", seqs)
+        pairs = write_tiny_pairs(root / "pairs.csv", seqs, [(1, 4), (3, 6), (3, 8), (5, 9), (7, 10), (7, 11)])
         images = root / "images.h5"  # num_frames 100: every eligible frame, whatever a test selects
         steps.image_features_step(
             params(num_frames=100), root / "superpoint.pt", pairs, seqs, images, root / "images.run_id"

@@ -29,7 +29,7 @@ from einexus.report.summaries import (  # noqa: E402
     load_summaries,
     read_summary,
 )
-from einexus.report.tables import build_table, format_number, markdown_document  # noqa: E402
+from einexus.report.tables import NotRun, build_table, format_number, markdown_document  # noqa: E402
 from einexus.steps.tables import figure_temporal_step, table_step  # noqa: E402
 from einexus.tracking import metric_key  # noqa: E402
 
@@ -111,6 +111,7 @@ def make_summary(
         "losses": losses,
         "teacher_source": f"official {extractor}",
         "student_source": student,
+        "matcher_source": "",
         "run_id": run_id,
         **{name: repr(v) for name, v in numbers.items()},
         "failures": f"too_few_matches:{7 + k % 5};no_keypoints:3",
@@ -251,6 +252,31 @@ def test_rpe_mvsec_step_rows_paper_values_markdown_and_run(store, tmp_path):
     assert run.info.status == "FINISHED" and run.info.experiment_id == store["tables"]
     assert run.data.metrics["num_rows"] == 8 and run.data.metrics["num_paper_rows"] == 5
     assert sorted(a.path for a in client().list_artifacts(run_id)) == ["rpe_mvsec.csv", "rpe_mvsec.md"]
+
+
+def test_a_row_that_could_not_run_says_why_and_has_no_numbers(store, tmp_path):
+    path, _ = make_summary(tmp_path, store, extractor="superpoint", method="Image-Image", matcher="MNN")
+    out_csv, out_md = tmp_path / "t.csv", tmp_path / "t.md"
+    reason = "no official SuperPoint LightGlue offline"
+    table_step(
+        PARAMS,
+        "rpe_mvsec",
+        [path],
+        out_csv,
+        out_md,
+        tmp_path / "t.id",
+        (f"superpoint|Image-Image|LG (f.t.)|{reason}",),
+    )
+    df = pd.read_csv(out_csv, keep_default_na=False, na_values=[""])
+    row = df.iloc[1]
+    assert (row["extractor"], row["method"], row["matcher"]) == ("SuperPoint", "Image-Image", "LG (f.t.)")
+    assert row["weights"] == f"not run: {reason}" and math.isnan(row["rpe_auc@20"])
+    assert row["rpe_auc@20_paper"] == 68.85 and pd.isna(row["num_pairs"]) and pd.isna(row["run_id"])
+    assert f"not run: {reason}" in out_md.read_text()
+    with pytest.raises(EinexusError, match="expected 'extractor|method|matcher|reason'"):
+        table_step(PARAMS, "rpe_mvsec", [path], out_csv, out_md, tmp_path / "t.id", ("nonsense",))
+    with pytest.raises(EinexusError, match="takes no not-run rows"):
+        build_table("similarity", [], (NotRun.parse(f"disk|Ours|MNN|{reason}"),))
 
 
 def test_similarity_table(store, tmp_path):

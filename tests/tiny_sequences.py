@@ -6,9 +6,15 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import pandas as pd
+import torch
 
-from einexus.data.sequence import SequenceWriter
-from einexus.geometry import make_pose
+from einexus.benchmark import POSE_COLUMNS, write_pairs
+from einexus.data.sequence import Sequence, SequenceWriter
+from einexus.geometry import make_pose, relative_pose
+from einexus.models.event_extractor import EventExtractor
+from einexus.models.registry import new_image_extractor, save_image_extractor
+from einexus.models.student_io import StudentInfo, save_student
 
 W, H = 64, 48
 K = np.array([[50.0, 0.0, 31.5], [0.0, 50.0, 23.5], [0.0, 0.0, 1.0]])
@@ -52,3 +58,53 @@ def write_tiny_sequence(path: Path, name: str, seed: int) -> Path:
         depth = np.full((len(FRAME_T), H, W), 3.0, np.float32)
         w.finish(frames, FRAME_T, depth, FRAME_T, T_w_c, FRAME_T)
     return path
+
+
+def write_tiny_pairs(path: Path, seqs: list[Path], index_pairs: list[tuple[int, int]]) -> Path:
+    """A pairs file (``benchmark.write_pairs`` layout) with the frame pairs ``(i, j)`` of every sequence."""
+    rows = []
+    for p in seqs:
+        with Sequence.open(p) as seq:
+            for i, j in index_pairs:
+                T = relative_pose(seq.T_w_c[i], seq.T_w_c[j])
+                row = {
+                    "sequence": p.stem,
+                    "view0": i,
+                    "view1": j,
+                    "event_t": seq.image_t[i],
+                    "image_t": seq.image_t[j],
+                    "image0_index": i,
+                    "image1_index": j,
+                    "overlap": 0.5,
+                }
+                rows.append(row | dict(zip(POSE_COLUMNS, T.ravel().tolist(), strict=True)))
+    write_pairs(pd.DataFrame(rows), path, {"rule": "test"})
+    return path
+
+
+def save_tiny_models(root: Path, num_bins: int) -> StudentInfo:
+    """A randomly initialised SuperPoint teacher (``root/superpoint.pt``, weights 'test:superpoint') and a
+    narrow student of it (``root/student.pt``, trained 'trained:unit test'); returns the student's info."""
+    torch.manual_seed(0)
+    teacher = new_image_extractor("superpoint")
+    teacher.weights_source = "test:superpoint"
+    save_image_extractor(teacher, "superpoint", root / "superpoint.pt")
+    student = EventExtractor.for_teacher(
+        teacher, in_channels=num_bins, stage_channels=(8, 8, 16), detector_channels=16
+    )
+    info = StudentInfo(
+        extractor="superpoint",
+        teacher_source="test:superpoint",
+        student_source="trained:unit test",
+        representation="voxel",
+        num_bins=num_bins,
+        dt_ms=100,
+        losses=("feats", "score", "desc"),
+        stride=student.stride,
+        descriptor_dim=student.descriptor_dim,
+        feat_channels=student.feat_channels,
+        detector_channels=16,
+        stage_channels=(8, 8, 16),
+    )
+    save_student(student, info, root / "student.pt")
+    return info

@@ -9,6 +9,7 @@ under another configuration.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import h5py
@@ -19,8 +20,9 @@ from tqdm import tqdm
 
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError
-from einexus.features import DetectionConfig, Features, image_features
+from einexus.features import DetectionConfig, Features, image_features, student_event_features
 from einexus.io import atomic_path
+from einexus.models.student_io import StudentInfo
 
 FORMAT = "einexus-image-features/1"
 DETECTION_ATTRS = ("k", "border", "nms_radius")
@@ -28,6 +30,29 @@ DETECTION_ATTRS = ("k", "border", "nms_radius")
 
 def _key(sequence: str, image_index: int) -> str:
     return f"{sequence}/{int(image_index)}"
+
+
+def _write_store(
+    path: Path,
+    items: list[tuple[str, int]],
+    features_of: Callable[[str, int], Features],
+    detection: DetectionConfig,
+    weights_source: str,
+    desc: str,
+) -> int:
+    distinct = sorted({(s, int(i)) for s, i in items})
+    with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as h5:
+        h5.attrs["format"] = FORMAT
+        h5.attrs["weights_source"] = weights_source
+        for name in DETECTION_ATTRS:
+            h5.attrs[name] = int(getattr(detection, name))
+        for s, i in tqdm(distinct, desc=desc, unit="frame", mininterval=10):
+            f = features_of(s, i)
+            group = h5.create_group(_key(s, i))
+            group["keypoints"] = f.keypoints
+            group["scores"] = f.scores
+            group["descriptors"] = f.descriptors
+    return len(distinct)
 
 
 def write_image_features(
@@ -39,20 +64,46 @@ def write_image_features(
     weights_source: str,
 ) -> int:
     """E_I's features on each distinct frame, written atomically; returns the number of frames."""
-    distinct = sorted({(s, int(i)) for s, i in frames})
-    with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as h5:
-        h5.attrs["format"] = FORMAT
-        h5.attrs["weights_source"] = weights_source
-        for name in DETECTION_ATTRS:
-            h5.attrs[name] = int(getattr(detection, name))
-        for s, i in tqdm(distinct, desc="image features", unit="frame", mininterval=10):
-            with torch.inference_mode():
-                f = image_features(model, sequences[s].image(i), detection)
-            group = h5.create_group(_key(s, i))
-            group["keypoints"] = f.keypoints
-            group["scores"] = f.scores
-            group["descriptors"] = f.descriptors
-    return len(distinct)
+
+    def features_of(s: str, i: int) -> Features:
+        with torch.inference_mode():
+            return image_features(model, sequences[s].image(i), detection)
+
+    return _write_store(path, frames, features_of, detection, weights_source, "image features")
+
+
+def write_event_features(
+    path: Path,
+    student: nn.Module,
+    info: StudentInfo,
+    sequences: dict[str, Sequence],
+    frames: list[tuple[str, int]],
+    dt_s: float,
+    detection: DetectionConfig,
+) -> int:
+    """E_E's features on the events of ``[t - dt_s, t)`` before each distinct frame's time ``t``.
+
+    Keyed like the image side, by the frame whose time ends the window; ``weights_source`` is the
+    student's own label.
+    """
+
+    def features_of(s: str, i: int) -> Features:
+        seq = sequences[s]
+        t1 = float(seq.image_t[i])
+        window = seq.events_between(t1 - dt_s, t1)
+        with torch.inference_mode():
+            return student_event_features(
+                student,
+                window,
+                info.representation,
+                info.num_bins,
+                (t1 - dt_s, t1),
+                seq.height,
+                seq.width,
+                detection,
+            )
+
+    return _write_store(path, frames, features_of, detection, info.student_source, "event features")
 
 
 class ImageFeatureStore:

@@ -39,6 +39,7 @@ COMMON_COLUMNS = [
     "losses",
     "teacher_source",
     "student_source",
+    "matcher_source",
     "run_id",
     "num_items",
     "num_ok",
@@ -72,7 +73,7 @@ METRIC_COLUMNS = {
     ],
 }
 SUMMARY_COLUMNS = {task: COMMON_COLUMNS + cols for task, cols in METRIC_COLUMNS.items()}
-DESCRIPTIVE = COMMON_COLUMNS[:12]
+DESCRIPTIVE = COMMON_COLUMNS[: COMMON_COLUMNS.index("run_id") + 1]
 
 
 def failure_counts(status: pd.Series) -> str:

@@ -27,6 +27,7 @@ import pickle
 import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -193,3 +194,18 @@ def finish_loading(model: ImageExtractor, weights_source: str, freeze: bool) -> 
         model.eval()
         model.requires_grad_(False)
     return model
+
+
+def read_model_file(path: str | Path, file_format: str, what: str, info_fields: set[str]) -> tuple[Any, dict]:
+    """``(state dict, info dict)`` of an einexus model file ``{"format", "model", "info"}``.
+
+    One-line ``DataError`` when the file is not of ``file_format`` or its info lacks one of ``info_fields``.
+    """
+    obj, _ = read_checkpoint(path)
+    if not isinstance(obj, dict) or obj.get("format") != file_format:
+        raise DataError(path, f"not an einexus {what} file (expected format '{file_format}')")
+    raw = obj.get("info")
+    if not isinstance(raw, dict) or set(raw) != info_fields:
+        missing = sorted(info_fields - set(raw or {}))
+        raise DataError(path, f"{what} info is incomplete (missing {', '.join(missing) or 'nothing'})")
+    return obj.get("model"), raw

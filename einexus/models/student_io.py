@@ -15,7 +15,7 @@ import torch
 
 from einexus.errors import DataError
 from einexus.io import atomic_path
-from einexus.models.checkpoints import read_checkpoint
+from einexus.models.checkpoints import read_model_file
 from einexus.models.event_extractor import EventExtractor
 
 FILE_FORMAT = "einexus-event-extractor"
@@ -60,20 +60,13 @@ def save_student(model: EventExtractor, info: StudentInfo, path: str | Path) -> 
 
 def load_student(path: str | Path) -> tuple[EventExtractor, StudentInfo]:
     """The frozen student (eval mode, no gradients) and its info; one-line DataError for a bad file."""
-    obj, _ = read_checkpoint(path)
-    if not isinstance(obj, dict) or obj.get("format") != FILE_FORMAT:
-        raise DataError(path, f"not an einexus event-extractor file (expected format '{FILE_FORMAT}')")
-    raw = obj.get("info")
-    names = {f.name for f in fields(StudentInfo)}
-    if not isinstance(raw, dict) or set(raw) != names:
-        missing = sorted(names - set(raw or {}))
-        raise DataError(path, f"student info is incomplete (missing {', '.join(missing) or 'nothing'})")
+    state, raw = read_model_file(path, FILE_FORMAT, "event-extractor", {f.name for f in fields(StudentInfo)})
     info = StudentInfo(
         **{**raw, "losses": tuple(raw["losses"]), "stage_channels": tuple(raw["stage_channels"])}
     )
     model = info.build()
     try:
-        model.load_state_dict(obj["model"], strict=True)
+        model.load_state_dict(state, strict=True)
     except (RuntimeError, KeyError, TypeError) as error:
         detail = str(error).splitlines()[0]
         raise DataError(path, f"weights do not fit the recorded architecture ({detail})") from None

@@ -47,6 +47,7 @@ class Summary:
     losses: str
     teacher_source: str
     student_source: str
+    matcher_source: str  # a trained matcher's weights; empty for MNN
     run_id: str
     failures: str  # the failure kinds with their counts, e.g. "too_few_matches:3;no_keypoints:1"
     count_failures: str

@@ -65,10 +65,13 @@ def method_rank(method: str) -> tuple:
 
 
 def weights_label(s: Summary) -> str:
-    """The teacher's weights, and for a student also its own."""
-    if s.student_source:
-        return f"teacher: {s.teacher_source}, student: {s.student_source}"
-    return s.teacher_source
+    """The teacher's weights, and for a student or a trained matcher also theirs."""
+    if not (s.student_source or s.matcher_source):
+        return s.teacher_source
+    parts = [f"teacher: {s.teacher_source}"]
+    parts += [f"student: {s.student_source}"] if s.student_source else []
+    parts += [f"matcher: {s.matcher_source}"] if s.matcher_source else []
+    return ", ".join(parts)
 
 
 def representation_name(s: Summary) -> str:
@@ -116,6 +119,10 @@ class TableSpec:
     def metrics(self) -> tuple[str, ...]:
         return self.paper_metrics + self.extra_metrics
 
+    @property
+    def identity_columns(self) -> tuple[str, ...]:
+        return IDENTITY_COLUMNS[self.name]
+
 
 def _rpe_identity(s: Summary) -> dict[str, Any]:
     return {
@@ -153,6 +160,11 @@ def _loss_identity(s: Summary) -> dict[str, Any]:
         "representation": representation_name(s),
         "weights": weights_label(s),
     }
+
+
+IDENTITY_COLUMNS = {
+    "rpe_mvsec": ("extractor", "modality", "method", "matcher", "weights"),
+}
 
 
 def _extractor_rank(s: Summary) -> int:
@@ -261,9 +273,51 @@ def check_unique(summaries: list[Summary], key: Callable[[Summary], tuple], what
         seen[k] = s
 
 
-def build_table(name: str, summaries: list[Summary]) -> pd.DataFrame:
-    """Table ``name`` from validated summaries, ordered, the paper's values beside the reproduced ones."""
+@dataclass(frozen=True)
+class NotRun:
+    """A row the workflow could not produce (e.g. no official weights offline) and why; shown empty."""
+
+    extractor: str  # registry name
+    method: str
+    matcher: str
+    reason: str
+
+    @classmethod
+    def parse(cls, text: str) -> NotRun:
+        """From ``extractor|method|matcher|reason``."""
+        parts = text.split("|", 3)
+        if len(parts) != 4 or parts[0] not in EXTRACTORS:
+            raise EinexusError(f"not-run row {text!r}: expected 'extractor|method|matcher|reason'")
+        return cls(*parts)
+
+
+def _not_run_row(spec: TableSpec, row: NotRun, paper: dict[tuple, dict[str, float]]) -> dict[str, Any]:
+    name = DISPLAY_NAMES[row.extractor]
+    out: dict[str, Any] = {
+        "extractor": name,
+        "modality": modality(row.method),
+        "method": row.method,
+        "matcher": row.matcher,
+        "weights": f"not run: {row.reason}",
+    }
+    out = {c: out.get(c, "") for c in spec.identity_columns}
+    out |= {spec.count_column: pd.NA, "failures": pd.NA}
+    values = paper.get((_norm(name), _norm(row.method), _norm(row.matcher)))
+    for m in spec.paper_metrics:
+        out[m] = math.nan
+        out[m + PAPER_SUFFIX] = values[m] if values else math.nan
+    for m in spec.extra_metrics:
+        out[m] = math.nan
+    out["run_id"] = ""
+    return out
+
+
+def build_table(name: str, summaries: list[Summary], not_run: tuple[NotRun, ...] = ()) -> pd.DataFrame:
+    """Table ``name`` from validated summaries, ordered, the paper's values beside the reproduced ones;
+    ``not_run`` rows follow, with their reason in the weights column and no numbers."""
     spec = table_spec(name)
+    if not_run and spec.name != "rpe_mvsec":
+        raise EinexusError(f"table '{name}' takes no not-run rows")
     for s in summaries:
         if s.task != spec.task:
             raise DataError(s.path, f"task is '{s.task}', table '{name}' needs '{spec.task}' summaries")
@@ -281,6 +335,7 @@ def build_table(name: str, summaries: list[Summary]) -> pd.DataFrame:
             row[m] = s.metrics[m]
         row["run_id"] = s.run_id
         rows.append(row)
+    rows += [_not_run_row(spec, r, paper) for r in not_run]
     df = pd.DataFrame(rows)
     for column in (spec.count_column, "failures", "l_feats", "l_score", "l_desc"):
         if column in df:
@@ -363,9 +418,11 @@ def write_csv(df: pd.DataFrame, path: str | Path) -> None:
         df.to_csv(tmp, index=False)
 
 
-def write_table(name: str, summaries: list[Summary], out_csv: Path, out_md: Path) -> pd.DataFrame:
+def write_table(
+    name: str, summaries: list[Summary], out_csv: Path, out_md: Path, not_run: tuple[NotRun, ...] = ()
+) -> pd.DataFrame:
     """Build table ``name`` and write its CSV and Markdown atomically; returns the table."""
-    df = build_table(name, summaries)
+    df = build_table(name, summaries, not_run)
     write_csv(df, out_csv)
     policy = tuple(sorted({s.count_failures for s in summaries if s.count_failures}))
     text = markdown_document(table_spec(name).title, df, summaries[0].dataset, policy)

@@ -41,6 +41,8 @@ from einexus.features import (
     teacher_event_features,
 )
 from einexus.io import atomic_path
+from einexus.models.lightglue import LightGlueMatcher
+from einexus.models.matcher_io import MatcherInfo, load_matcher
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import StudentInfo, load_student
 from einexus.provenance import provenance
@@ -95,7 +97,8 @@ class Evaluator:
     student: Any | None
     info: StudentInfo | None
     detection: DetectionConfig
-    matcher: MatcherConfig
+    matcher: MatcherConfig | LightGlueMatcher
+    matcher_info: MatcherInfo | None
     min_matches: int
     infer_dt_ms: int | None
 
@@ -109,6 +112,8 @@ class Evaluator:
         image_features_file: Path,
         student_file: Path | None,
         infer_dt_ms: int,
+        matcher_file: Path | None = None,
+        image_size: tuple[int, int] = (0, 0),
     ) -> Evaluator:
         if method not in TASK_METHODS[task]:
             raise EinexusError(
@@ -136,6 +141,9 @@ class Evaluator:
         if dt is not None and dt <= 0:
             raise EinexusError(f"evaluate {task}: infer_dt_ms must be positive, got {infer_dt_ms}")
         detection = DetectionConfig.from_params(evaluation)
+        matcher, matcher_info = MatcherConfig.from_params(evaluation), None
+        if matcher_file is not None:
+            matcher, matcher_info = _lightglue(matcher_file, task, method, name, teacher, info, image_size)
         return cls(
             method=method,
             extractor=name,
@@ -144,7 +152,8 @@ class Evaluator:
             student=student,
             info=info,
             detection=detection,
-            matcher=MatcherConfig.from_params(evaluation),
+            matcher=matcher,
+            matcher_info=matcher_info,
             min_matches=int(evaluation.get("min_matches", 5)),
             infer_dt_ms=dt,
         )
@@ -198,10 +207,15 @@ class Evaluator:
             "losses": "",
             "teacher_source": self.teacher.weights_source,
             "student_source": "",
+            "matcher_source": "",
             "run_id": run_id or "",
         }
         if self.method == TEACHER_ON_EVENTS:
             meta["representation"] = COUNT_IMAGE
+        if self.matcher_info is not None:
+            meta["matcher_source"] = (
+                f"{self.matcher_info.matcher_source}; init {self.matcher_info.init_source}"
+            )
         if info is not None:
             meta.update(
                 representation=info.representation,
@@ -227,6 +241,7 @@ class Evaluator:
             "losses": meta["losses"] or "none",
             "weights_source": meta["teacher_source"],
             "student_source": meta["student_source"] or "none",
+            "matcher_source": meta["matcher_source"] or "none",
             "seed": params.get("seed"),
             "evaluation": params["evaluation"],
         }
@@ -238,6 +253,26 @@ class Evaluator:
         if self.infer_dt_ms is not None:
             parts.append(f"infer{self.infer_dt_ms}")
         return "_".join(parts)
+
+
+def _lightglue(
+    path: Path,
+    task: str,
+    method: str,
+    extractor: str,
+    teacher: Any,
+    student: StudentInfo | None,
+    image_size: tuple[int, int],
+) -> tuple[LightGlueMatcher, MatcherInfo]:
+    """A trained LightGlue for this job, refused if it was trained on other features."""
+    if task != "rpe" or method == TEACHER_ON_EVENTS:
+        raise EinexusError(f"evaluate {task}: LightGlue matches Image-Image and Ours in RPE, not {method!r}")
+    model, info = load_matcher(path)
+    expected = (extractor, method, teacher.weights_source, student.student_source if student else "")
+    found = (info.extractor, info.method, info.teacher_source, info.student_source)
+    if found != expected:
+        raise DataError(path, f"trained on {found}, but this job evaluates {expected}")
+    return LightGlueMatcher(model, info.label, image_size), info
 
 
 def _open_sequences(stack: contextlib.ExitStack, paths: list[Path]) -> dict[str, Sequence]:
@@ -319,6 +354,13 @@ def evaluate_rpe(ev: Evaluator, pairs: pd.DataFrame, seqs: dict[str, Sequence]) 
     return pd.DataFrame(rows, columns=PAIR_COLUMNS + pose.METRIC_COLUMNS)
 
 
+def _image_size(seqs: dict[str, Sequence]) -> tuple[int, int]:
+    sizes = {(seq.width, seq.height) for seq in seqs.values()}
+    if len(sizes) != 1:
+        raise EinexusError(f"the test sequences differ in size ({sorted(sizes)}); LightGlue needs one")
+    return sizes.pop()
+
+
 def rpe_step(
     params: dict,
     method: str,
@@ -331,15 +373,30 @@ def rpe_step(
     out: Path,
     summary: Path,
     run_id: Path,
+    matcher_file: Path | None = None,
 ) -> None:
-    """Relative pose estimation on the MVSEC-RPE pairs: per-pair CSV ``out``, one-row ``summary``."""
+    """Relative pose estimation on the MVSEC-RPE pairs: per-pair CSV ``out``, one-row ``summary``.
+
+    ``matcher_file``: a trained LightGlue (``matcher_io``) instead of the configured MNN.
+    """
     task = "rpe"
-    ev = Evaluator.load(params, task, method, extractor_file, image_features_file, student_file, infer_dt_ms)
     seed = params.get("seed")
     tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
     with contextlib.ExitStack() as stack:
-        stack.enter_context(ev.images)
         seqs = _open_sequences(stack, sequences)
+        size = _image_size(seqs) if matcher_file is not None else (0, 0)
+        ev = Evaluator.load(
+            params,
+            task,
+            method,
+            extractor_file,
+            image_features_file,
+            student_file,
+            infer_dt_ms,
+            matcher_file,
+            size,
+        )
+        stack.enter_context(ev.images)
         pair_table = _read_rpe_pairs(Path(pairs), seqs)
         with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:
             items = evaluate_rpe(ev, pair_table, seqs)

@@ -7,19 +7,29 @@ from pathlib import Path
 from einexus.provenance import provenance
 from einexus.report.figure_temporal import plot_temporal, temporal_table
 from einexus.report.summaries import load_summaries
-from einexus.report.tables import table_spec, write_csv, write_table
+from einexus.report.tables import NotRun, table_spec, write_csv, write_table
 from einexus.tracking import job_run
 
 
 def table_step(
-    params: dict, table: str, summaries: list[Path], out_csv: Path, out_md: Path, run_id: Path
+    params: dict,
+    table: str,
+    summaries: list[Path],
+    out_csv: Path,
+    out_md: Path,
+    run_id: Path,
+    not_run: tuple[str, ...] = (),
 ) -> None:
-    """Table ``table`` (rpe_mvsec, similarity, representation, loss_ablation) as CSV and Markdown."""
+    """Table ``table`` (rpe_mvsec, similarity, representation, loss_ablation) as CSV and Markdown.
+
+    ``not_run``: ``extractor|method|matcher|reason`` rows the workflow could not produce.
+    """
     spec = table_spec(table)  # an unknown name fails before any run is opened
+    missing = tuple(NotRun.parse(text) for text in not_run)
     prov = provenance(params, params.get("seed"))
     with job_run("tables", table, params, {"rule": f"table_{table}", **prov}, run_id) as run:
         rows = load_summaries(summaries, task=spec.task)
-        df = write_table(table, rows, Path(out_csv), Path(out_md))
+        df = write_table(table, rows, Path(out_csv), Path(out_md), missing)
         run.log_metrics(
             {"num_rows": len(df), "num_paper_rows": int(df[spec.paper_metrics[0] + "_paper"].notna().sum())}
         )

@@ -26,6 +26,7 @@ MVSEC_RAW = CFG["mvsec"]["raw_dir"]
 MVSEC_TRAIN = CFG["mvsec"]["train"]
 MVSEC_TEST = CFG["mvsec"]["test"]
 MVSEC_PAIRS = "data/benchmarks/mvsec_rpe.csv"
+MVSEC_TRAIN_PAIRS = "data/benchmarks/mvsec_train_pairs.csv"
 IMAGE_FEATURES = "data/features/mvsec/{extractor}_images.h5"
 
 
@@ -38,6 +39,7 @@ wildcard_constraints:
     losses=r"[a-z+]+",
     student=r"(voxel|stack|time_surface)_dt[0-9]+_[a-z+]+",
     method=r"image-image|teacher-events",
+    init=r"scratch|finetune",
 
 
 def mvsec_raw(sequence, kind):
@@ -86,8 +88,54 @@ RPE_DT_MS = round(CFG["benchmark"]["mvsec"]["event_dt_s"] * 1000)
 SIM_DT_MS = CFG["evaluation"]["similarity"]["infer_dt_ms"]
 
 
-def rpe_summary(extractor, method):
-    return f"results/eval/mvsec/rpe/{extractor}/{method}_mnn.summary.csv"
+def rpe_summary(extractor, method, matcher_slug="mnn"):
+    return f"results/eval/mvsec/rpe/{extractor}/{method}_{matcher_slug}.summary.csv"
+
+
+LG = CFG["lightglue"]
+
+
+def matcher(extractor, method, init):
+    return f"models/lightglue/mvsec/{extractor}/{method}_{init}.pt"
+
+
+def lightglue_official(extractor):
+    """The image-image LightGlue a fine-tuning of ``extractor`` starts from, or None offline."""
+    return LG["official"].get(extractor)
+
+
+def lightglue_matchers(extractor):
+    """(method, init) of every LightGlue the RPE table has for ``extractor`` (see config.yaml)."""
+    methods = ["image-image", f"ours-{MAIN_STUDENT}"]
+    inits = ["scratch", "finetune"] if extractor in LG["finetune"] else ["scratch"]
+    return [
+        (m, i)
+        for m in methods
+        for i in inits
+        if not (m == "image-image" and i == "finetune" and not lightglue_official(extractor))
+    ]
+
+
+def _lightglue_init(extractor, method, init):
+    if init == "scratch":
+        return None
+    official = lightglue_official(extractor)
+    if official:
+        return official
+    if method == "image-image":
+        raise ValueError(f"no official image-image LightGlue for {extractor} to fine-tune")
+    return matcher(extractor, "image-image", "scratch")
+
+
+def lightglue_init_input(extractor, method, init):
+    """The file a matcher starts from, as a named input (none for scratch or bundled weights)."""
+    source = _lightglue_init(extractor, method, init)
+    return {"init": source} if source and not source.startswith("bundled:") else {}
+
+
+def lightglue_init_from(extractor, method, init):
+    source = _lightglue_init(extractor, method, init)
+    return f"--init-from {shlex.quote(source)}" if source else ""
 
 
 def similarity_summary(extractor, method, infer_dt_ms):

@@ -10,7 +10,7 @@ rule image_features:
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
         store=IMAGE_FEATURES,
-        run_id=IMAGE_FEATURES + ".run_id",
+        run_id=f"{IMAGE_FEATURES}.run_id",
     params:
         cfg=lambda w: params_json("evaluation"),
     log:

@@ -5,7 +5,8 @@
 TABLES = {
     "table_rpe": (
         "rpe_mvsec",
-        [rpe_summary(e, m) for e in EXTRACTORS for m in ("image-image", "teacher-events", f"ours-{MAIN_STUDENT}")],
+        [rpe_summary(e, m) for e in EXTRACTORS for m in ("image-image", "teacher-events", f"ours-{MAIN_STUDENT}")]
+        + [rpe_summary(e, m, f"lg-{i}") for e in EXTRACTORS for m, i in lightglue_matchers(e)],
     ),
     "table_similarity": (
         "similarity",
@@ -20,6 +21,14 @@ TABLES = {
         "loss_ablation",
         [ours_similarity_summary(ABLATION["extractor"], LFD["representation"], LFD["dt_ms"], l, LFD["dt_ms"]) for l in ABLATION["losses"]],
     ),
+}
+# Rows the workflow cannot produce offline, shown with their reason (einexus.report.tables.NotRun).
+NOT_RUN = {
+    "table_rpe": [
+        f"{e}|Image-Image|LG (f.t.)|no official {e} image-image LightGlue offline (lightglue.official.{e})"
+        for e in LG["finetune"]
+        if not lightglue_official(e)
+    ],
 }
 TEMPORAL_INPUTS = [
     ours_similarity_summary(ABLATION["extractor"], LFD["representation"], dt, LFD["losses"], infer)
@@ -38,6 +47,7 @@ rule table:
     params:
         cfg=lambda w: params_json("evaluation"),
         table=lambda w: TABLES[w.file][0],
+        not_run=lambda w: " ".join(f"--not-run {shlex.quote(r)}" for r in NOT_RUN.get(w.file, [])),
     wildcard_constraints:
         file="|".join(TABLES),
     log:
@@ -46,7 +56,7 @@ rule table:
         "logs/bench/{file}.tsv"
     shell:
         "einexus table --params {params.cfg:q} --table {params.table} --summaries {input:q} --out {output.csv}"
-        " --markdown {output.markdown} --run-id {output.run_id} &> {log}"
+        " --markdown {output.markdown} --run-id {output.run_id} {params.not_run} &> {log}"
 
 
 rule figure_temporal:

@@ -2,7 +2,7 @@ $schema: "http://json-schema.org/draft-07/schema#"
 description: einexus configuration, after the chosen preset has been merged in
 type: object
 additionalProperties: false
-required: [preset, seed, mlflow, mvsec, synthetic, benchmark, extractors, lfd, evaluation]
+required: [preset, seed, mlflow, mvsec, synthetic, benchmark, extractors, lfd, lightglue, evaluation]
 definitions:
   extractor_weights:
     type: object
@@ -254,6 +254,29 @@ properties:
           representations: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/representation"}}
           losses: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/losses"}}
           dt_ms: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/dt_ms"}}
+  lightglue:
+    type: object
+    additionalProperties: false
+    required: [k, num_pairs, val_pairs, frame_stride, steps, batch, lr, checkpoint_every, val_every, official,
+               finetune]
+    properties:
+      k: {type: integer, minimum: 1}
+      num_pairs: {type: integer, minimum: 1}
+      val_pairs: {type: integer, minimum: 1}
+      frame_stride: {type: integer, minimum: 1}
+      steps: {type: integer, minimum: 1}
+      batch: {type: integer, minimum: 1}
+      lr: {type: number, exclusiveMinimum: 0}
+      checkpoint_every: {type: integer, minimum: 1}
+      val_every: {type: integer, minimum: 1}
+      official:
+        type: object
+        additionalProperties: false
+        properties:
+          superpoint: {type: [string, "null"], minLength: 1}
+          silk: {type: [string, "null"], minLength: 1}
+          disk: {type: [string, "null"], minLength: 1}
+      finetune: {type: array, uniqueItems: true, items: {type: string, enum: [superpoint, silk, disk]}}
   evaluation:
     type: object
     additionalProperties: false

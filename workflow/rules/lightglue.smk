@@ -1,0 +1,145 @@
+# LightGlue stage: training features of both sides, then one matcher per {extractor, method, init}, then
+# its RPE evaluation. Methods: image-image, ours-{student}; inits: scratch (f.s.), finetune (f.t.).
+
+
+rule lightglue_images:
+    input:
+        model=image_extractor("{extractor}"),
+        pairs=MVSEC_TRAIN_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TRAIN],
+    output:
+        store="data/lightglue/mvsec/{extractor}/train_images.h5",
+        run_id="data/lightglue/mvsec/{extractor}/train_images.h5.run_id",
+    params:
+        cfg=lambda w: params_json("lightglue", "evaluation"),
+    log:
+        "logs/lightglue/images_{extractor}.log",
+    benchmark:
+        "logs/bench/lightglue_images_{extractor}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} lightglue-images --params {params.cfg:q} --extractor-file {input.model}"
+        " --pairs {input.pairs} --sequences {input.sequences} --out {output.store} --run-id {output.run_id}"
+        " &> {log}"
+
+
+rule lightglue_events:
+    input:
+        student=student("{extractor}", "{student}"),
+        pairs=MVSEC_TRAIN_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TRAIN],
+    output:
+        store="data/lightglue/mvsec/{extractor}/train_events_{student}.h5",
+        run_id="data/lightglue/mvsec/{extractor}/train_events_{student}.h5.run_id",
+    params:
+        cfg=lambda w: params_json("lightglue", "evaluation", "benchmark"),
+    log:
+        "logs/lightglue/events_{extractor}_{student}.log",
+    benchmark:
+        "logs/bench/lightglue_events_{extractor}_{student}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} lightglue-events --params {params.cfg:q} --student {input.student}"
+        " --pairs {input.pairs} --sequences {input.sequences} --out {output.store:q} --run-id {output.run_id:q}"
+        " &> {log:q}"
+
+
+rule lightglue_image_image:
+    input:
+        unpack(lambda w: lightglue_init_input(w.extractor, "image-image", w.init)),
+        model=image_extractor("{extractor}"),
+        images="data/lightglue/mvsec/{extractor}/train_images.h5",
+        pairs=MVSEC_TRAIN_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TRAIN],
+    output:
+        matcher=matcher("{extractor}", "image-image", "{init}"),
+        run_id=f"{matcher('{extractor}', 'image-image', '{init}')}.run_id",
+    params:
+        cfg=lambda w: params_json("lightglue", "evaluation"),
+        init_from=lambda w: lightglue_init_from(w.extractor, "image-image", w.init),
+    log:
+        "logs/lightglue/{extractor}_image-image_{init}.log",
+    benchmark:
+        "logs/bench/lightglue_{extractor}_image-image_{init}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} lightglue --params {params.cfg:q} --method image-image --init {wildcards.init}"
+        " {params.init_from} --extractor-file {input.model} --images {input.images} --pairs {input.pairs}"
+        " --sequences {input.sequences} --out {output.matcher} --run-id {output.run_id} &> {log}"
+
+
+rule lightglue_ours:
+    input:
+        unpack(lambda w: lightglue_init_input(w.extractor, f"ours-{w.student}", w.init)),
+        model=image_extractor("{extractor}"),
+        images="data/lightglue/mvsec/{extractor}/train_images.h5",
+        events="data/lightglue/mvsec/{extractor}/train_events_{student}.h5",
+        student=student("{extractor}", "{student}"),
+        pairs=MVSEC_TRAIN_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TRAIN],
+    output:
+        matcher=matcher("{extractor}", "ours-{student}", "{init}"),
+        run_id=f"{matcher('{extractor}', 'ours-{student}', '{init}')}.run_id",
+    params:
+        cfg=lambda w: params_json("lightglue", "evaluation"),
+        init_from=lambda w: lightglue_init_from(w.extractor, f"ours-{w.student}", w.init),
+    log:
+        "logs/lightglue/{extractor}_ours-{student}_{init}.log",
+    benchmark:
+        "logs/bench/lightglue_{extractor}_ours-{student}_{init}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} lightglue --params {params.cfg:q} --method ours --init {wildcards.init}"
+        " {params.init_from} --extractor-file {input.model} --images {input.images} --events {input.events:q}"
+        " --student {input.student:q} --pairs {input.pairs} --sequences {input.sequences}"
+        " --out {output.matcher:q} --run-id {output.run_id:q} &> {log:q}"
+
+
+rule rpe_lightglue_reference:
+    input:
+        model=image_extractor("{extractor}"),
+        images=IMAGE_FEATURES,
+        matcher=matcher("{extractor}", "image-image", "{init}"),
+        pairs=MVSEC_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        **eval_outputs("rpe", "image-image_lg-{init}"),
+    params:
+        cfg=lambda w: params_json("evaluation"),
+        infer_dt_ms=RPE_DT_MS,
+    log:
+        "logs/evaluate/rpe_{extractor}_image-image_lg-{init}.log",
+    benchmark:
+        "logs/bench/rpe_{extractor}_image-image_lg-{init}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} rpe --params {params.cfg:q} --method image-image"
+        " --extractor-file {input.model} --image-features {input.images} --matcher-file {input.matcher}"
+        " --pairs {input.pairs} --sequences {input.sequences} --infer-dt-ms {params.infer_dt_ms}"
+        " --out {output.per_item} --summary {output.summary} --run-id {output.run_id} &> {log}"
+
+
+rule rpe_lightglue_ours:
+    input:
+        model=image_extractor("{extractor}"),
+        images=IMAGE_FEATURES,
+        matcher=matcher("{extractor}", "ours-{student}", "{init}"),
+        student=student("{extractor}", "{student}"),
+        pairs=MVSEC_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        **eval_outputs("rpe", "ours-{student}_lg-{init}"),
+    params:
+        cfg=lambda w: params_json("evaluation"),
+        infer_dt_ms=RPE_DT_MS,
+    log:
+        "logs/evaluate/rpe_{extractor}_ours-{student}_lg-{init}.log",
+    benchmark:
+        "logs/bench/rpe_{extractor}_ours-{student}_lg-{init}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} rpe --params {params.cfg:q} --method ours"
+        " --extractor-file {input.model} --image-features {input.images} --matcher-file {input.matcher:q}"
+        " --student {input.student:q} --pairs {input.pairs} --sequences {input.sequences}"
+        " --infer-dt-ms {params.infer_dt_ms} --out {output.per_item:q} --summary {output.summary:q}"
+        " --run-id {output.run_id:q} &> {log:q}"
