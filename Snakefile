@@ -30,5 +30,6 @@ rule all:
         "results/figure_benchmark_pairs.png",
         [f"results/{name}.csv" for name in TABLES],
         "results/figure_temporal.csv",
+        "results/figure_matches.png",
         [f"results/extractors/{e}_homography.csv" for e in EXTRACTORS],
     default_target: True

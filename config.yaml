@@ -15,12 +15,19 @@ mlflow:
 mvsec:
   source: synthetic            # synthetic (made by the workflow) | real (downloaded MVSEC files)
   raw_dir: data/raw/mvsec
+  url: http://visiondata.cis.upenn.edu/mvsec   # the host's layout: {url}/{scene}/{sequence}_{data,gt}.hdf5
+  checksums: data/raw/mvsec/checksums.lock.json  # sha256 pinned on first download, verified after
   train: [indoor_flying1, indoor_flying2, outdoor_day2]
   test: [indoor_flying4, outdoor_day1]
   # Per-sequence crops, applied by rectification: t_start/t_end in seconds from the first frame,
   # top/bottom/left/right in pixels cut from the rectified image, event_margin in seconds of events
   # kept before the first frame.
   crop: {}
+
+# Downloads: MVSEC's host publishes no checksums, so the first download pins them (mvsec.checksums).
+download:
+  mirror: null                 # a folder holding the files stands in for the network; $EINEXUS_MIRROR wins
+  retries: 4                   # with exponential back-off; a dropped connection resumes (HTTP Range)
 
 synthetic:
   camera:
@@ -153,6 +160,7 @@ lightglue:
   # from the Image-Image f.s. matcher trained here, and there is no Image-Image f.t. row.
   official: {superpoint: null, disk: "bundled:disk_lightglue.pth"}
   finetune: [superpoint, disk]  # SiLK has no f.t. rows, as in the paper
+  figure_extractor: disk       # results/figure_matches.png: Ours with this extractor's LightGlue (f.t. if any)
 
 evaluation:
   k: 1024                      # top-k keypoints (MVSEC)

@@ -183,6 +183,35 @@ def _cmd_lightglue(args: argparse.Namespace) -> None:
     )
 
 
+def _cmd_download_mvsec_recording(args: argparse.Namespace) -> None:
+    from einexus.steps.download import download_mvsec_recording_step
+
+    download_mvsec_recording_step(_params(args.params), args.sequence, args.kind, args.out)
+
+
+def _cmd_download_mvsec_calibration(args: argparse.Namespace) -> None:
+    from einexus.steps.download import download_mvsec_calibration_step
+
+    download_mvsec_calibration_step(_params(args.params), args.scene, args.out_dir)
+
+
+def _cmd_figure_matches(args: argparse.Namespace) -> None:
+    from einexus.steps.evaluate import METHOD_SLUGS, figure_matches_step
+
+    figure_matches_step(
+        _params(args.params),
+        METHOD_SLUGS[args.method],
+        args.extractor_file,
+        args.image_features,
+        args.student,
+        args.matcher_file,
+        args.pairs,
+        args.sequences,
+        args.infer_dt_ms,
+        args.out,
+    )
+
+
 def _cmd_table(args: argparse.Namespace) -> None:
     from einexus.steps.tables import table_step
 
@@ -215,6 +244,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("mlflow-init", _cmd_mlflow_init, "create the MLflow store and one experiment per stage")
     p.add_argument("--artifact-root", type=Path, default=Path("mlartifacts"))
+
+    p = add("download-mvsec-recording", _cmd_download_mvsec_recording, "fetch one MVSEC HDF5 file, verified")
+    p.add_argument("--params", required=True)
+    p.add_argument("--sequence", required=True)
+    p.add_argument("--kind", required=True, choices=("data", "gt"))
+    p.add_argument("--out", type=Path, required=True)
+
+    p = add(
+        "download-mvsec-calibration",
+        _cmd_download_mvsec_calibration,
+        "fetch and unpack a scene's calibration",
+    )
+    p.add_argument("--params", required=True)
+    p.add_argument("--scene", required=True)
+    p.add_argument("--out-dir", type=Path, required=True)
 
     p = add("synth-calibration", _cmd_synth_calibration, "write a synthetic MVSEC scene's calibration files")
     p.add_argument("--params", required=True)
@@ -338,6 +382,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sequences", type=Path, nargs="+", required=True, help="rectified training sequences")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("figure-matches", _cmd_figure_matches, "one method's matches on a few RPE pairs, by ground truth")
+    p.add_argument("--params", required=True)
+    p.add_argument("--method", required=True, choices=("image-image", "teacher-events", "ours"))
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--image-features", type=Path, required=True)
+    p.add_argument("--student", type=Path, default=None)
+    p.add_argument("--matcher-file", type=Path, default=None, help="a trained LightGlue (else MNN)")
+    p.add_argument("--pairs", type=Path, required=True)
+    p.add_argument("--sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--infer-dt-ms", type=int, required=True)
+    p.add_argument("--out", type=Path, required=True)
 
     p = add("table", _cmd_table, "one of the paper's tables from evaluation summaries")
     p.add_argument("--params", required=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch
@@ -14,7 +15,9 @@ from tiny_sequences import save_tiny_models, write_tiny_pairs, write_tiny_sequen
 
 from einexus import tracking  # noqa: E402
 from einexus.errors import DataError, EinexusError  # noqa: E402
+from einexus.gt_matches import IGNORE, UNMATCHED  # noqa: E402
 from einexus.models.matcher_io import load_matcher  # noqa: E402
+from einexus.report.figure_matches import match_labels  # noqa: E402
 from einexus.steps import evaluate as evaluate_steps  # noqa: E402
 from einexus.steps import lightglue as steps  # noqa: E402
 
@@ -132,6 +135,21 @@ def test_scratch_then_finetune_and_rpe_with_the_trained_matcher(setup):
     assert summary["matcher"] == "LG (f.t.)" and summary["num_items"] == 12
     assert summary["matcher_source"].startswith("trained:einexus LightGlue, 2 steps")
     assert "; init LG (f.s.) Image-Image" in summary["matcher_source"]
+    figure = root / "figure_matches.png"
+    p = params() | {"benchmark": {"mvsec": {"event_dt_s": 0.1}, "figure_pairs": 2}}
+    evaluate_steps.figure_matches_step(
+        p,
+        "Ours",
+        root / "superpoint.pt",
+        features,
+        root / "student.pt",
+        tuned,
+        setup["pairs"],
+        setup["seqs"],
+        100,
+        figure,
+    )
+    assert figure.stat().st_size > 10_000
     with pytest.raises(DataError, match="trained on"):
         evaluate_steps.rpe_step(
             params(),
@@ -147,6 +165,13 @@ def test_scratch_then_finetune_and_rpe_with_the_trained_matcher(setup):
             out["id"],
             tuned,
         )
+
+
+def test_match_labels_follow_the_ground_truth():
+    matches = np.array([[0, 2], [1, 0], [2, 1]])
+    gt0 = np.array([2, UNMATCHED, IGNORE])
+    assert match_labels(matches, gt0).tolist() == ["correct", "wrong", "unknown"]
+    assert match_labels(np.zeros((0, 2), np.int64), gt0).tolist() == []
 
 
 def test_bad_inits_are_one_line_errors(setup):

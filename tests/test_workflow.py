@@ -2,15 +2,23 @@
 
 from __future__ import annotations
 
+import functools
+import http.server
+import json
+import shutil
 import sqlite3
 import subprocess
 import sys
+import threading
+import zipfile
 
 import numpy as np
 import pandas as pd
+import yaml
 from conftest import ROOT, run_snakemake, smoke_workdir
 
 from einexus.benchmark import POSE_COLUMNS, read_pairs
+from einexus.data.sequence import Sequence
 from einexus.geometry import is_rotation
 
 
@@ -181,3 +189,44 @@ def test_rectified_sequence_reads_back(smoke_run):
         assert window.t.min() >= t - 0.4 and window.t.max() < t
         assert set(np.unique(window.p)) <= {-1, 1}
         assert window.x.min() >= 0 and window.x.max() <= seq.width - 1
+
+
+def test_the_real_source_downloads_verifies_and_rectifies(smoke_run, tmp_path):
+    """MVSEC-layout files on a local HTTP host: downloaded, pinned, rectified like the synthetic ones."""
+    raw = smoke_run / "data/raw/mvsec/indoor_flying"
+    host = tmp_path / "host" / "indoor_flying"
+    host.mkdir(parents=True)
+    for kind in ("data", "gt"):
+        shutil.copy(raw / f"indoor_flying4_{kind}.hdf5", host)
+    with zipfile.ZipFile(host / "indoor_flying_calib.zip", "w") as zf:
+        for f in sorted((raw / "indoor_flying_calib").iterdir()):
+            if not f.name.endswith(".run_id"):
+                zf.write(f, f"indoor_flying_calib/{f.name}")
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(tmp_path / "host"))
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        work = smoke_workdir(tmp_path / "real")
+        cfg = yaml.safe_load((work / "config.yaml").read_text())
+        cfg["mvsec"] |= {"source": "real", "url": f"http://127.0.0.1:{httpd.server_address[1]}"}
+        (work / "config.yaml").write_text(yaml.safe_dump(cfg))
+        target = "data/rectified/mvsec/indoor_flying4.h5"
+        proc = run_snakemake(work, target, cores=1)
+        assert proc.returncode == 0, proc.stderr[-4000:]
+        pins = json.loads((work / "data/raw/mvsec/checksums.lock.json").read_text())
+        assert set(pins) == {"indoor_flying4_data.hdf5", "indoor_flying4_gt.hdf5", "indoor_flying_calib.zip"}
+        with Sequence.open(work / target) as got, Sequence.open(smoke_run / target) as want:
+            np.testing.assert_array_equal(got.image(3), want.image(3))
+            np.testing.assert_array_equal(got.K, want.K)
+            assert len(got.events_between(0, 1e12)) == len(want.events_between(0, 1e12))
+        # the host now serves other bytes: the pinned checksum refuses them and nothing is kept
+        (host / "indoor_flying4_gt.hdf5").write_bytes(b"not the pinned file")
+        (work / "data/raw/mvsec/indoor_flying/indoor_flying4_gt.hdf5").unlink()
+        proc = run_snakemake(work, target, cores=1, flags=("--forcerun", "rectify_mvsec"))
+        assert proc.returncode != 0
+        log = (work / "logs/data/download_indoor_flying_indoor_flying4_gt.log").read_text()
+        assert "indoor_flying4_gt.hdf5: sha256" in log and "does not match" in log
+        assert not (work / "data/raw/mvsec/indoor_flying/indoor_flying4_gt.hdf5").exists()
+    finally:
+        httpd.shutdown()
+        httpd.server_close()

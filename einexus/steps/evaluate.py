@@ -40,12 +40,15 @@ from einexus.features import (
     student_event_features,
     teacher_event_features,
 )
+from einexus.gt_matches import ground_truth_matches
 from einexus.io import atomic_path
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import MatcherInfo, load_matcher
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import StudentInfo, load_student
 from einexus.provenance import provenance
+from einexus.report.figure_matches import MatchPanel, match_labels, plot_matches
+from einexus.report.figure_pairs import event_image
 from einexus.tracking import job_run
 
 DATASET = "mvsec"
@@ -484,6 +487,66 @@ def similarity_step(
             _finish(run, ev, task, items, params, Path(out), Path(summary))
 
 
+# ------------------------------------------------------------------------------------------ figure
+
+
+def figure_matches_step(
+    params: dict,
+    method: str,
+    extractor_file: Path,
+    image_features_file: Path,
+    student_file: Path | None,
+    matcher_file: Path | None,
+    pairs: Path,
+    sequences: list[Path],
+    infer_dt_ms: int,
+    out: Path,
+) -> None:
+    """``report.figure_matches`` on the first ``benchmark.figure_pairs`` RPE pairs, as the RPE job matches."""
+    with contextlib.ExitStack() as stack:
+        seqs = _open_sequences(stack, sequences)
+        size = _image_size(seqs) if matcher_file is not None else (0, 0)
+        ev = Evaluator.load(
+            params,
+            "rpe",
+            method,
+            extractor_file,
+            image_features_file,
+            student_file,
+            infer_dt_ms,
+            matcher_file,
+            size,
+        )
+        stack.enter_context(ev.images)
+        table = _read_rpe_pairs(Path(pairs), seqs).head(int(params["benchmark"]["figure_pairs"]))
+        panels = []
+        for rec in table.to_dict("records"):
+            s, seq = rec["sequence"], seqs[rec["sequence"]]
+            f1 = ev.image_side(s, int(rec["image1_index"]))
+            if ev.event_based:
+                f0, _ = ev.event_side(seq, float(rec["event_t"]))
+                left = event_image(seq, float(rec["event_t"]), infer_dt_ms / 1000.0)
+            else:
+                f0 = ev.image_side(s, int(rec["image0_index"]))
+                left = np.repeat(seq.image(int(rec["image0_index"]))[..., None] / 255.0, 3, axis=2)
+            matches = ev.matcher.match(f0, f1) if len(f0) and len(f1) else np.zeros((0, 2), np.int64)
+            T = np.array([rec[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
+            gt = ground_truth_matches(
+                f0.pixels, f1.pixels, seq.depth(int(rec["view0"])), seq.depth(int(rec["view1"])), seq.K, T
+            )
+            panels.append(
+                MatchPanel(
+                    title=f"{s} views {rec['view0']} -> {rec['view1']}",
+                    left=left,
+                    right=np.repeat(seq.image(int(rec["image1_index"]))[..., None] / 255.0, 3, axis=2),
+                    pixels0=f0.pixels[matches[:, 0]],
+                    pixels1=f1.pixels[matches[:, 1]],
+                    labels=match_labels(matches, gt.matches0),
+                )
+            )
+        plot_matches(panels, f"{ev.extractor} {ev.method} {ev.matcher.name}", Path(out))
+
+
 # ------------------------------------------------------------------------------------ image side
 
 
@@ -509,6 +572,7 @@ def image_features_step(
 __all__ = [
     "METHODS",
     "FeatureCache",
+    "figure_matches_step",
     "image_features_step",
     "rpe_step",
     "select_frames",

@@ -41,6 +41,39 @@ if CFG["mvsec"]["source"] == "synthetic":
             " --calib-dir {params.calib_dir} --data {output.data} --gt {output.gt} --run-id {output.run_id}"
             " &> {log}"
 
+else:
+
+    rule download_mvsec_calibration:
+        output:
+            camchain=f"{MVSEC_RAW}/{{scene}}/{{scene}}_calib/camchain-imucam-{{scene}}.yaml",
+            x_map=f"{MVSEC_RAW}/{{scene}}/{{scene}}_calib/{{scene}}_left_x_map.txt",
+            y_map=f"{MVSEC_RAW}/{{scene}}/{{scene}}_calib/{{scene}}_left_y_map.txt",
+        params:
+            cfg=lambda w: params_json("mvsec", "download"),
+            out_dir=lambda w: mvsec_calib_dir(w.scene),
+        log:
+            "logs/data/download_calibration_{scene}.log",
+        benchmark:
+            "logs/bench/download_mvsec_calibration/{scene}.tsv"
+        shell:
+            "einexus download-mvsec-calibration --params {params.cfg:q} --scene {wildcards.scene}"
+            " --out-dir {params.out_dir} &> {log}"
+
+    rule download_mvsec_recording:
+        output:
+            f"{MVSEC_RAW}/{{scene}}/{{sequence}}_{{kind}}.hdf5",
+        params:
+            cfg=lambda w: params_json("mvsec", "download"),
+        wildcard_constraints:
+            kind="data|gt",
+        log:
+            "logs/data/download_{scene}_{sequence}_{kind}.log",
+        benchmark:
+            "logs/bench/download_mvsec_recording/{scene}_{sequence}_{kind}.tsv"
+        shell:
+            "einexus download-mvsec-recording --params {params.cfg:q} --sequence {wildcards.sequence}"
+            " --kind {wildcards.kind} --out {output} &> {log}"
+
 
 rule rectify_mvsec:
     input:

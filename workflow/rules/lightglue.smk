@@ -143,3 +143,31 @@ rule rpe_lightglue_ours:
         " --student {input.student:q} --pairs {input.pairs} --sequences {input.sequences}"
         " --infer-dt-ms {params.infer_dt_ms} --out {output.per_item:q} --summary {output.summary:q}"
         " --run-id {output.run_id:q} &> {log:q}"
+
+
+FIGURE_EXTRACTOR = LG["figure_extractor"]
+FIGURE_INIT = "finetune" if FIGURE_EXTRACTOR in LG["finetune"] else "scratch"
+
+
+rule figure_matches:
+    input:
+        model=image_extractor(FIGURE_EXTRACTOR),
+        images=IMAGE_FEATURES.format(extractor=FIGURE_EXTRACTOR),
+        student=student(FIGURE_EXTRACTOR, MAIN_STUDENT),
+        matcher=matcher(FIGURE_EXTRACTOR, f"ours-{MAIN_STUDENT}", FIGURE_INIT),
+        pairs=MVSEC_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        "results/figure_matches.png",
+    params:
+        cfg=lambda w: params_json("evaluation", "benchmark"),
+        infer_dt_ms=RPE_DT_MS,
+    log:
+        "logs/lightglue/figure_matches.log",
+    benchmark:
+        "logs/bench/figure_matches.tsv"
+    shell:
+        "einexus figure-matches --params {params.cfg:q} --method ours --extractor-file {input.model}"
+        " --image-features {input.images} --student {input.student:q} --matcher-file {input.matcher:q}"
+        " --pairs {input.pairs} --sequences {input.sequences} --infer-dt-ms {params.infer_dt_ms}"
+        " --out {output} &> {log}"

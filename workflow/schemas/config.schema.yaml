@@ -2,7 +2,7 @@ $schema: "http://json-schema.org/draft-07/schema#"
 description: einexus configuration, after the chosen preset has been merged in
 type: object
 additionalProperties: false
-required: [preset, seed, mlflow, mvsec, synthetic, benchmark, extractors, lfd, lightglue, evaluation]
+required: [preset, seed, mlflow, mvsec, download, synthetic, benchmark, extractors, lfd, lightglue, evaluation]
 definitions:
   extractor_weights:
     type: object
@@ -82,15 +82,24 @@ properties:
   mvsec:
     type: object
     additionalProperties: false
-    required: [source, raw_dir, train, test, crop]
+    required: [source, raw_dir, url, checksums, train, test, crop]
     properties:
       source: {type: string, enum: [synthetic, real]}
       raw_dir: {type: string}
+      url: {type: string, pattern: "^(https?|file)://"}
+      checksums: {type: string, minLength: 1}
       train: {$ref: "#/definitions/sequence_list"}
       test: {$ref: "#/definitions/sequence_list"}
       crop:
         type: object
         additionalProperties: {$ref: "#/definitions/crop"}
+  download:
+    type: object
+    additionalProperties: false
+    required: [mirror, retries]
+    properties:
+      mirror: {type: [string, "null"], minLength: 1}
+      retries: {type: integer, minimum: 0, maximum: 20}
   synthetic:
     type: object
     additionalProperties: false
@@ -258,7 +267,7 @@ properties:
     type: object
     additionalProperties: false
     required: [k, num_pairs, val_pairs, frame_stride, steps, batch, lr, checkpoint_every, val_every, official,
-               finetune]
+               finetune, figure_extractor]
     properties:
       k: {type: integer, minimum: 1}
       num_pairs: {type: integer, minimum: 1}
@@ -277,6 +286,7 @@ properties:
           silk: {type: [string, "null"], minLength: 1}
           disk: {type: [string, "null"], minLength: 1}
       finetune: {type: array, uniqueItems: true, items: {type: string, enum: [superpoint, silk, disk]}}
+      figure_extractor: {type: string, enum: [superpoint, silk, disk]}
   evaluation:
     type: object
     additionalProperties: false
