@@ -106,9 +106,15 @@ def train_lightglue(
     model.train()
     last: dict[str, float] = {}
     pending: list[tuple[int, dict[str, float]]] = []
-    for step in tqdm(
-        range(start, params.steps), desc="LightGlue", unit="step", initial=start, total=params.steps
-    ):
+    progress = tqdm(
+        range(start, params.steps),
+        desc="LightGlue",
+        unit="step",
+        initial=start,
+        total=params.steps,
+        mininterval=10,
+    )
+    for step in progress:
         epoch, position = divmod(step, steps_per_epoch)
         order = np.random.default_rng([seed, epoch]).permutation(len(train))
         index = np.sort(order[position * params.batch : (position + 1) * params.batch])
