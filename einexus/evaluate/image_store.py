@@ -1,4 +1,5 @@
-"""The image side of every evaluation, computed once per image extractor and read by every job.
+"""One side's features, computed once and read by every job: the image side of every evaluation (and the
+event side of LightGlue's training pairs).
 
 Why: a full-resolution teacher costs 1 to 2 s per frame on a CPU (SiLK, DISK), and the three RPE methods
 and every similarity job of one extractor match against the same frames. The store holds E_I's keypoints,
@@ -107,7 +108,8 @@ def write_event_features(
 
 
 class ImageFeatureStore:
-    """Read access to a file of ``write_image_features``, checked against what the job expects."""
+    """Read access to a file of ``write_image_features`` or ``write_event_features``, checked against what
+    the job expects (the weights that made it and the detection settings)."""
 
     def __init__(self, h5: h5py.File, path: Path):
         self._h5 = h5
