@@ -364,6 +364,36 @@ def _image_size(seqs: dict[str, Sequence]) -> tuple[int, int]:
     return sizes.pop()
 
 
+def _open_rpe(
+    stack: contextlib.ExitStack,
+    params: dict,
+    method: str,
+    extractor_file: Path,
+    image_features_file: Path,
+    student_file: Path | None,
+    pairs: Path,
+    sequences: list[Path],
+    infer_dt_ms: int,
+    matcher_file: Path | None,
+) -> tuple[Evaluator, dict[str, Sequence], pd.DataFrame]:
+    """The sequences, the RPE evaluator (its stores closed with ``stack``) and the checked pairs table."""
+    seqs = _open_sequences(stack, sequences)
+    size = _image_size(seqs) if matcher_file is not None else (0, 0)
+    ev = Evaluator.load(
+        params,
+        "rpe",
+        method,
+        extractor_file,
+        image_features_file,
+        student_file,
+        infer_dt_ms,
+        matcher_file,
+        size,
+    )
+    stack.enter_context(ev.images)
+    return ev, seqs, _read_rpe_pairs(Path(pairs), seqs)
+
+
 def rpe_step(
     params: dict,
     method: str,
@@ -386,21 +416,10 @@ def rpe_step(
     seed = params.get("seed")
     tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
     with contextlib.ExitStack() as stack:
-        seqs = _open_sequences(stack, sequences)
-        size = _image_size(seqs) if matcher_file is not None else (0, 0)
-        ev = Evaluator.load(
-            params,
-            task,
-            method,
-            extractor_file,
-            image_features_file,
-            student_file,
-            infer_dt_ms,
-            matcher_file,
-            size,
-        )
-        stack.enter_context(ev.images)
-        pair_table = _read_rpe_pairs(Path(pairs), seqs)
+        ev, seqs, pair_table = _open_rpe(
+            stack, params, method, extractor_file, image_features_file, student_file, pairs, sequences,
+            infer_dt_ms, matcher_file,
+        )  # fmt: skip
         with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:
             items = evaluate_rpe(ev, pair_table, seqs)
             _finish(run, ev, task, items, params, Path(out), Path(summary))
@@ -504,21 +523,11 @@ def figure_matches_step(
 ) -> None:
     """``report.figure_matches`` on the first ``benchmark.figure_pairs`` RPE pairs, as the RPE job matches."""
     with contextlib.ExitStack() as stack:
-        seqs = _open_sequences(stack, sequences)
-        size = _image_size(seqs) if matcher_file is not None else (0, 0)
-        ev = Evaluator.load(
-            params,
-            "rpe",
-            method,
-            extractor_file,
-            image_features_file,
-            student_file,
-            infer_dt_ms,
-            matcher_file,
-            size,
-        )
-        stack.enter_context(ev.images)
-        table = _read_rpe_pairs(Path(pairs), seqs).head(int(params["benchmark"]["figure_pairs"]))
+        ev, seqs, table = _open_rpe(
+            stack, params, method, extractor_file, image_features_file, student_file, pairs, sequences,
+            infer_dt_ms, matcher_file,
+        )  # fmt: skip
+        table = table.head(int(params["benchmark"]["figure_pairs"]))
         panels = []
         for rec in table.to_dict("records"):
             s, seq = rec["sequence"], seqs[rec["sequence"]]
