@@ -90,7 +90,7 @@ extractors:
     eval_frame_fraction: 0.2   # ... before the last fraction of the sequence, held out for the evaluation
     eval_frames_per_sequence: 2
   training:                    # self-supervised homographic training (SiLK-style), superpoint and silk
-    superpoint: {steps: 400, batch: 8, crop: 64, lr: 1.0e-3}   # ~4 min on one CPU thread
+    superpoint: {steps: 1200, batch: 8, crop: 64, lr: 1.0e-3}  # ~11 min on one CPU thread
     silk: {steps: 170, batch: 4, crop: 48, lr: 1.0e-3}         # ~5.5 min on one CPU thread
     weight_decay: 1.0e-4       # AdamW
     warmup_steps: 20           # linear warm-up, then cosine decay to 0
@@ -125,7 +125,7 @@ lfd:
   # them are cached. Pooled students (SuperPoint-like, /8) are ~10x cheaper than the full-resolution ones
   # (SiLK, DISK), so the two kinds get their own crop, view count and, on CPU, width.
   crop: {pooled: 64, full_resolution: 48}
-  views: {pooled: 1200, full_resolution: 480}
+  views: {pooled: 1200, full_resolution: 960}
   rotation_deg: 10
   flips: true
   val_frames_per_sequence: 2

@@ -22,7 +22,14 @@ from einexus.evaluate.metrics import points_in_image, repeatability, warp_points
 from einexus.models import bundled_weights
 from einexus.models.bundled_weights import INSTALL_COMMAND, SHA256, bundled_weight_path, file_sha256
 from einexus.models.checkpoints import OUTPUT_KEYS, ImageExtractor
-from einexus.models.disk import BUNDLED_WEIGHTS_SOURCE, DISK, DISK_WEIGHTS_FILE, FEATURE_CHANNELS, load_disk
+from einexus.models.disk import (
+    BUNDLED_WEIGHTS_SOURCE,
+    DISK,
+    DISK_WEIGHTS_FILE,
+    FEATURE_CHANNELS,
+    SCORE_TEMPERATURE,
+    load_disk,
+)
 from einexus.models.keypoints import detect
 
 needs_weights = pytest.mark.skipif(
@@ -76,8 +83,17 @@ def test_matches_kornia_dense_outputs(random_disk):
         _, unet_output = random_disk.unet(rgb)
         reference = random_disk.disk.unet(rgb)
     torch.testing.assert_close(unet_output, reference, rtol=0, atol=0)
-    torch.testing.assert_close(out["score_logits"], heatmap, rtol=0, atol=0)
+    torch.testing.assert_close(out["score_logits"], heatmap / SCORE_TEMPERATURE, rtol=0, atol=0)
     torch.testing.assert_close(out["descriptors"], torch.nn.functional.normalize(descriptors, dim=1))
+
+
+def test_features_are_the_normalised_input_of_the_last_block(random_disk):
+    """Instance-normalised, so that L_feats is ~1 for DISK as for the other teachers (module docstring)."""
+    with torch.no_grad():
+        features = random_disk(torch.rand(2, 1, 64, 80))["features"]  # no padding: stats over the crop
+    mean, var = features.mean(dim=(2, 3)), features.var(dim=(2, 3), unbiased=False)
+    torch.testing.assert_close(mean, torch.zeros_like(mean), atol=1e-4, rtol=0)
+    torch.testing.assert_close(var, torch.ones_like(var), atol=1e-2, rtol=0)
 
 
 def test_padding_is_replicate_and_cropped(random_disk):

@@ -226,13 +226,14 @@ def test_cell_matchable_identity_versus_unrelated():
     assert not shifted.reshape(2, 4, 4)[..., -1].any()  # no partner inside view 1
 
 
-def test_localisable_prefers_corners_to_edges_and_flat_areas():
+def test_localisation_margin_prefers_corners_to_edges_and_flat_areas():
     image = np.zeros((40, 40), np.float32)
     image[20:, 20:] = 1.0  # one corner at (20, 20), edges along row 20 and column 20
     rng = np.random.default_rng(0)
     view = torch.from_numpy(image + rng.normal(0, 0.01, image.shape).astype(np.float32))[None, None]
     other = torch.from_numpy(image + rng.normal(0, 0.01, image.shape).astype(np.float32))[None, None]
-    loc = ie.localisable(view, other, torch.eye(3, dtype=torch.float64)[None], 1.0).reshape(40, 40)
+    eye = torch.eye(3, dtype=torch.float64)[None]
+    loc = (ie.localisation_margin(view, other, eye, 1.0) > 0).reshape(40, 40)
     assert loc[18:22, 18:22].any()  # at the corner
     assert not loc[20, 30:36].any() and not loc[30:36, 20].any()  # edges: shifts along them tie
     assert loc[5:15, 5:15].float().mean() < 0.3  # flat, noise only: a random shift wins most of the time
@@ -242,28 +243,40 @@ def test_superpoint_matchable_needs_both_criteria():
     image = torch.from_numpy(texture(2, (32, 32)).astype(np.float32) / 255)[None, None]
     desc = unit((1, 32, 4, 4), 8)
     eye = torch.eye(3, dtype=torch.float64)[None]
-    pos0, pos1 = ie.superpoint_matchable(image, image, desc, desc, eye, 8, 1.0)
-    loc = ie.localisable(image, image, eye, 1.0)
-    assert torch.equal(pos0, loc) and torch.equal(pos1, loc) and loc.any()
+    margin0, margin1 = ie.superpoint_matchable(image, image, desc, desc, eye, 8, 1.0)
+    loc = ie.localisation_margin(image, image, eye, 1.0) > 0
+    assert torch.equal(margin0 > 0, loc) and torch.equal(margin1 > 0, loc) and loc.any()
+    assert torch.equal(margin0[loc], ie.localisation_margin(image, image, eye, 1.0)[loc])
     unrelated = ie.superpoint_matchable(image, image, desc, unit((1, 32, 4, 4), 9), eye, 8, 1.0)[0]
-    assert unrelated.sum() < pos0.sum()
+    assert (unrelated > 0).sum() < loc.sum()
 
 
 def test_cell_targets_and_superpoint_keypoint_loss():
-    positive = torch.zeros(1, 8, 16, dtype=torch.bool)
-    positive[0, 2, 3] = positive[0, 5, 6] = True  # two matchable pixels in cell 0
-    valid = torch.ones_like(positive)
+    margin = torch.full((1, 8, 16), -0.3)
+    margin[0, 2, 3], margin[0, 5, 6] = 0.2, 0.5  # two matchable pixels in cell 0; the second is better
+    margin[0, 1, 1] = float("-inf")  # not matchable at all (no correspondence or cell not matchable)
+    valid = torch.ones_like(margin, dtype=torch.bool)
     valid[0, 0, 15] = False  # cell 1 is not fully inside the other view
-    target, cell_valid = ie.cell_targets(positive.reshape(1, -1), valid.reshape(1, -1), 8, 16, 8)
+    target, cell_valid = ie.cell_targets(margin.reshape(1, -1), valid.reshape(1, -1), 8, 16, 8)
     assert target.shape == (1, 65, 1, 2) and cell_valid.tolist() == [[[True, False]]]
-    assert target[0, 2 * 8 + 3, 0, 0] == 0.5 and target[0, 5 * 8 + 6, 0, 0] == 0.5
-    assert target[0, :, 0, 0].sum() == 1 and target[0, 64, 0, 0] == 0
-    assert target[0, 64, 0, 1] == 1 and target[0, :64, 0, 1].sum() == 0
+    assert target[0, 5 * 8 + 6, 0, 0] == 1 and target[0, :, 0, 0].sum() == 1
+    assert target[0, 64, 0, 1] == 1 and target[0, :64, 0, 1].sum() == 0  # no positive margin: dustbin
     right = torch.log(target.clamp(min=1e-6))
     wrong = torch.zeros_like(target)
     wrong[:, 10] = 10.0
-    assert ie.superpoint_keypoint_loss(right, target, cell_valid) < 0.7  # entropy of the target: ln 2
+    assert ie.superpoint_keypoint_loss(right, target, cell_valid) < 1e-3
     assert ie.superpoint_keypoint_loss(wrong, target, cell_valid) > 5
+
+
+def test_cell_targets_take_peaks_not_cell_borders():
+    """A margin rising across cell 0 into cell 1 peaks inside cell 1: cell 0 gets the dustbin, not its
+    border pixel, and cell 1 its peak."""
+    columns = torch.arange(16, dtype=torch.float32)
+    margin = (1.0 - (columns - 11).abs() / 16).expand(8, 16).clone()  # peak at column 11 (cell 1)
+    margin[:, 11] += torch.arange(8) / 100  # a unique peak: row 7
+    target, _ = ie.cell_targets(margin.reshape(1, -1), torch.ones(1, 128, dtype=torch.bool), 8, 16, 8)
+    assert target[0, 64, 0, 0] == 1
+    assert target[0, 7 * 8 + 3, 0, 1] == 1
 
 
 def test_silk_keypoint_loss_ignores_invalid_pixels():

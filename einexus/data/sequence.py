@@ -8,6 +8,7 @@ source and provenance.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,7 +16,7 @@ import h5py
 import numpy as np
 
 from einexus.data.h5 import check_sorted, open_h5, read, require
-from einexus.errors import DataError
+from einexus.errors import DataError, EinexusError
 from einexus.geometry import interpolate_poses, is_rotation
 
 
@@ -184,3 +185,14 @@ class Sequence:
 
     def nearest_image(self, t: float) -> int:
         return int(np.argmin(np.abs(self.image_t - t)))
+
+
+def open_sequences(stack: contextlib.ExitStack, paths: list[Path]) -> dict[str, Sequence]:
+    """The sequence files ``paths``, opened in ``stack`` and keyed by file stem (the sequence name)."""
+    seqs: dict[str, Sequence] = {}
+    for p in paths:
+        stem = Path(p).stem
+        if stem in seqs:
+            raise EinexusError(f"two sequence files are named {stem!r}")
+        seqs[stem] = stack.enter_context(Sequence.open(p))
+    return seqs

@@ -28,7 +28,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from einexus.benchmark import POSE_COLUMNS, read_pairs
-from einexus.data.sequence import Sequence
+from einexus.data.sequence import Sequence, open_sequences
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate import pose, similarity
 from einexus.evaluate.image_store import ImageFeatureStore, write_image_features
@@ -278,16 +278,6 @@ def _lightglue(
     return LightGlueMatcher(model, info.label, image_size), info
 
 
-def _open_sequences(stack: contextlib.ExitStack, paths: list[Path]) -> dict[str, Sequence]:
-    seqs: dict[str, Sequence] = {}
-    for p in paths:
-        stem = Path(p).stem
-        if stem in seqs:
-            raise EinexusError(f"two test sequence files are named {stem!r}")
-        seqs[stem] = stack.enter_context(Sequence.open(p))
-    return seqs
-
-
 def _write_csv(df: pd.DataFrame, path: Path) -> None:
     with atomic_path(path) as tmp:
         df.to_csv(tmp, index=False)
@@ -377,7 +367,7 @@ def _open_rpe(
     matcher_file: Path | None,
 ) -> tuple[Evaluator, dict[str, Sequence], pd.DataFrame]:
     """The sequences, the RPE evaluator (its stores closed with ``stack``) and the checked pairs table."""
-    seqs = _open_sequences(stack, sequences)
+    seqs = open_sequences(stack, sequences)
     size = _image_size(seqs) if matcher_file is not None else (0, 0)
     ev = Evaluator.load(
         params,
@@ -499,7 +489,7 @@ def similarity_step(
     tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
     with contextlib.ExitStack() as stack:
         stack.enter_context(ev.images)
-        seqs = _open_sequences(stack, sequences)
+        seqs = open_sequences(stack, sequences)
         frames = similarity_frames(params, seqs)
         with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:
             items = evaluate_similarity(ev, frames, seqs)
@@ -568,7 +558,7 @@ def image_features_step(
     run_params = {"extractor": name, "weights_source": teacher.weights_source, **params}
     tags = {"rule": "image_features", **provenance(params, params.get("seed"))}
     with contextlib.ExitStack() as stack:
-        seqs = _open_sequences(stack, sequences)
+        seqs = open_sequences(stack, sequences)
         table = _read_rpe_pairs(Path(pairs), seqs)
         frames = similarity_frames(params, seqs)
         for side in ("image0_index", "image1_index"):

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from einexus.benchmark import read_pairs
-from einexus.data.sequence import Sequence
+from einexus.data.sequence import Sequence, open_sequences
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.image_store import ImageFeatureStore, write_event_features, write_image_features
 from einexus.features import DetectionConfig
@@ -46,10 +46,6 @@ def _selected_pairs(params: dict, pairs_file: Path, sequences: dict[str, Sequenc
     return select_training_pairs(table, lg["num_pairs"] + lg["val_pairs"], lg["frame_stride"], params["seed"])
 
 
-def _open(stack: contextlib.ExitStack, paths: list[Path]) -> dict[str, Sequence]:
-    return {Path(p).stem: stack.enter_context(Sequence.open(p)) for p in paths}
-
-
 def lightglue_images_step(
     params: dict, extractor_file: Path, pairs_file: Path, sequences: list[Path], out: Path, run_id: Path
 ) -> None:
@@ -59,7 +55,7 @@ def lightglue_images_step(
     run_params = {"extractor": name, "weights_source": teacher.weights_source, **params}
     tags = {"rule": "lightglue_images", **provenance(params, params["seed"])}
     with contextlib.ExitStack() as stack:
-        seqs = _open(stack, sequences)
+        seqs = open_sequences(stack, sequences)
         pairs = _selected_pairs(params, pairs_file, seqs)
         frames = [
             (s, int(i))
@@ -86,7 +82,7 @@ def lightglue_events_step(
     }
     tags = {"rule": "lightglue_events", **provenance(params, params["seed"])}
     with contextlib.ExitStack() as stack:
-        seqs = _open(stack, sequences)
+        seqs = open_sequences(stack, sequences)
         pairs = _selected_pairs(params, pairs_file, seqs)
         frames = [(s, int(i)) for s, i in zip(pairs["sequence"], pairs["image0_index"], strict=True)]
         with job_run(
@@ -181,7 +177,7 @@ def lightglue_step(
     tags = {"rule": "lightglue", **provenance(params, seed)}
     checkpoint = out.with_name(out.name + ".ckpt")
     with contextlib.ExitStack() as stack:
-        seqs = _open(stack, sequences)
+        seqs = open_sequences(stack, sequences)
         pairs = _selected_pairs(params, pairs_file, seqs)
         images = stack.enter_context(ImageFeatureStore.open(images_file, teacher.weights_source, detection))
         side0 = images.get

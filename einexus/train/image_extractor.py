@@ -22,16 +22,26 @@ or frame related by a known random homography (``homographies.sample_view_pair``
     - SiLK (one logit per pixel), as in SiLK: a pixel is matchable when its descriptor and that of a pixel
       within ``match_tolerance_px`` of its true correspondence are mutual nearest neighbours among all
       pixels of both views; BCE of ``sigmoid(logit)`` against it.
-    - SuperPoint (65-way softmax per 8x8 cell, 64 pixels + dustbin): the target of a cell is uniform over
-      its matchable pixels, all mass on the dustbin when it has none, and the loss is the cross-entropy of
-      the softmax against it, over cells whose 64 pixels all have a correspondence. A pixel is matchable
+    - SuperPoint (65-way softmax per 8x8 cell, 64 pixels + dustbin): the target of a cell is one-hot on its
+      best-localised matchable pixel that is a local maximum of the ``localisation_margin`` (largest margin
+      among the peaks of ``PEAK_WINDOW x PEAK_WINDOW`` windows), all mass on the dustbin when it has none,
+      and the loss is the cross-entropy of the softmax against it, over cells whose 64 pixels all have a
+      correspondence. One-hot, as SuperPoint's own labels are, because about a quarter of all pixels are
+      matchable: a target uniform over them is nearly flat, and a detector trained on it ranked pixels by
+      their position in the cell, not by content (tried: 24% of all keypoints on one of the 64 cell
+      positions, Repeatability@1 0.25 between unrelated frames). Peaks only, because the plain maximum of a
+      cell lands on its border wherever the margin keeps rising into the next cell: the four corner pixels
+      were then twice as often the target as the others and the detector learnt them (tried: 47% of all
+      keypoints on one corner). Among peaks, the target's position in the cell is uniform to within
+      sampling noise. A pixel is matchable
       when (i) its cell is descriptor-matchable: the cell's descriptor and its partner (as in (a)) are
       mutual nearest neighbours among all anchors and partners, which is what matching sparse keypoints by
       their interpolated descriptors needs, and (ii) it is *localisable*: the neighbourhood correlates with
       the other view, resampled through ``H``, better at the true position than at any position farther than
-      ``match_tolerance_px`` along the 8 compass directions (``localisable``). Why both: SuperPoint's
-      descriptors are sampled every 8 px and interpolated in between, so they tell cells apart but cannot
-      say which pixel of a cell will be found again; a dense pixel-level descriptor criterion (SiLK's) then
+      ``match_tolerance_px`` along the 8 compass directions (``localisation_margin`` > 0). Why both:
+      SuperPoint's descriptors are sampled every 8 px and interpolated in between, so they tell cells
+      apart but cannot say which pixel of a cell will be found again; a dense pixel-level descriptor
+      criterion (SiLK's) then
       marks pixels by their position in the cell grid, not by content, and the detector learns nothing
       repeatable (tried: detections were no more repeatable than a random network's). (ii) is the
       content-based part, true at corners and blobs and false on edges, flat areas and periodic texture,
@@ -76,8 +86,9 @@ from einexus.train.homographies import (
 
 TRAINABLE = ("superpoint", "silk")
 SIMILARITY_CHUNK = 1 << 22  # entries of one block of the dense similarity matrix (16 MiB in float32)
-PATCH = 5  # side of the neighbourhoods ``localisable`` correlates
-LOCAL_RADIUS = 4  # largest shift ``localisable`` tries: half a SuperPoint cell
+PATCH = 5  # side of the neighbourhoods ``localisation_margin`` correlates
+LOCAL_RADIUS = 4  # largest shift ``localisation_margin`` tries: half a SuperPoint cell
+PEAK_WINDOW = 5  # a SuperPoint keypoint target is a maximum of the localisation margin in such a window
 
 StepCallback = Callable[[int, dict[str, float]], None]
 
@@ -358,15 +369,15 @@ def _local_mean(x: Tensor) -> Tensor:
     return _box_sum(x) / _box_sum(torch.ones_like(x[:1, :1]))
 
 
-def localisable(view: Tensor, other: Tensor, H: Tensor, tolerance: float) -> Tensor:
-    """``[B, H*W]``: pixels of ``view`` that its own appearance pins down to ``tolerance`` px.
+def localisation_margin(view: Tensor, other: Tensor, H: Tensor, tolerance: float) -> Tensor:
+    """``[B, H*W]``: how much better each pixel of ``view`` correlates with ``other`` at its true position
+    than anywhere more than ``tolerance`` px away; positive = the pixel is pinned down to ``tolerance`` px.
 
     ``other`` (the other view, ``H``: view -> other) is resampled into ``view``'s frame; at each pixel the
     normalised cross-correlation of the ``PATCH x PATCH`` neighbourhoods is computed for no shift and for
     shifts along the 8 compass directions by more than ``tolerance`` and up to ``LOCAL_RADIUS`` px. The
-    pixel is localisable when the true alignment correlates better than every such shift: true at corners
-    and blobs; not on edges (shifts along the edge tie), nor in flat or noise-only areas, nor in periodic
-    texture.
+    margin is the NCC at no shift minus the best shifted one: positive at corners and blobs; not on edges
+    (shifts along the edge tie), nor in flat or noise-only areas, nor in periodic texture.
     """
     with torch.no_grad():
         batch, _, height, width = view.shape
@@ -387,14 +398,15 @@ def localisable(view: Tensor, other: Tensor, H: Tensor, tolerance: float) -> Ten
         )
         centred1 = shifted - _local_mean(shifted)
         ncc = _local_mean(centred0 * centred1) / torch.sqrt(var0 * _local_mean(centred1 * centred1) + 1e-8)
-        return (ncc[:, 0] > ncc[:, 1:].amax(dim=1)).flatten(1)
+        return (ncc[:, 0] - ncc[:, 1:].amax(dim=1)).flatten(1)
 
 
 def superpoint_matchable(
     views0: Tensor, views1: Tensor, desc0: Tensor, desc1: Tensor, H: Tensor, stride: int, tolerance: float
 ) -> tuple[Tensor, Tensor]:
-    """SuperPoint's per-pixel matchability of both views, ``(positive0, positive1)``, bool ``[B, H*W]``: the
-    pixel has a correspondence, is ``localisable`` and lies in a ``cell_matchable`` cell (docstring, (b))."""
+    """SuperPoint's per-pixel matchability of both views, ``(margin0, margin1)``, float ``[B, H*W]``: the
+    ``localisation_margin`` where the pixel has a correspondence and lies in a ``cell_matchable`` cell, and
+    ``-inf`` elsewhere; a pixel is matchable where its margin is positive (docstring, (b))."""
     out = []
     for view, other, desc, desc_other, to_other in (
         (views0, views1, desc0, desc1, H),
@@ -405,7 +417,8 @@ def superpoint_matchable(
         cells = cells.reshape(batch, 1, height // stride, width // stride)
         in_cell = F.interpolate(cells, scale_factor=stride, mode="nearest").flatten(1) > 0
         keep = in_cell & valid_pixels(to_other, height, width)
-        out.append(keep & localisable(view, other, to_other, tolerance))
+        margin = localisation_margin(view, other, to_other, tolerance)
+        out.append(margin.masked_fill(~keep, float("-inf")))
     return out[0], out[1]
 
 
@@ -420,18 +433,24 @@ def silk_keypoint_loss(logits: Tensor, positive: Tensor, valid: Tensor) -> Tenso
 
 
 def cell_targets(
-    positive: Tensor, valid: Tensor, height: int, width: int, cell: int
+    margin: Tensor, valid: Tensor, height: int, width: int, cell: int
 ) -> tuple[Tensor, Tensor]:
     """``(target [B, cell^2+1, h, w], cell_valid [B, h, w])`` for SuperPoint's 65-way head.
 
-    ``positive``/``valid``: bool ``[B, H*W]``. Channel ``c < cell^2`` is pixel ``(c // cell, c % cell)`` of
-    the cell, as in ``scores.logits_to_scores``; the target is uniform over the cell's matchable pixels, or 1
-    on the dustbin (last channel) where none is. A cell counts only if all its pixels are valid.
+    ``margin``: float ``[B, H*W]`` (``superpoint_matchable``; matchable where > 0), ``valid``: bool
+    ``[B, H*W]``. Channel ``c < cell^2`` is pixel ``(c // cell, c % cell)`` of the cell, as in
+    ``scores.logits_to_scores``; the target is one-hot on the cell's matchable pixel of largest margin among
+    those that are the maximum of their ``PEAK_WINDOW`` window (the first in raster order on an exact tie),
+    or on the dustbin (last channel) where there is none. A cell counts only if all its pixels are valid.
     """
-    b = positive.shape[0]
-    pos = F.pixel_unshuffle(positive.reshape(b, 1, height, width).float(), cell)
-    count = pos.sum(dim=1, keepdim=True)
-    target = torch.cat([pos / count.clamp(min=1), (count == 0).float()], dim=1)
+    b = margin.shape[0]
+    grid = margin.reshape(b, 1, height, width)
+    peak = grid == F.max_pool2d(grid, PEAK_WINDOW, stride=1, padding=PEAK_WINDOW // 2)
+    cells = F.pixel_unshuffle(grid.masked_fill(~peak, float("-inf")), cell)
+    best, where = cells.max(dim=1, keepdim=True)
+    matchable = best > 0
+    pixels = torch.zeros_like(cells).scatter_(1, where, matchable.to(cells.dtype))
+    target = torch.cat([pixels, (~matchable).to(cells.dtype)], dim=1)
     cell_valid = F.pixel_unshuffle(valid.reshape(b, 1, height, width).float(), cell).amin(dim=1) > 0
     return target, cell_valid
 
@@ -456,8 +475,9 @@ def training_loss(
         positive = torch.cat(silk_matchable(desc0, desc1, H, tolerance))
         keypoint = silk_keypoint_loss(out["score_logits"], positive, valid)
     else:
-        positive = torch.cat(superpoint_matchable(views0, views1, desc0, desc1, H, model.stride, tolerance))
-        target, cell_valid = cell_targets(positive, valid, height, width, model.stride)
+        margin = torch.cat(superpoint_matchable(views0, views1, desc0, desc1, H, model.stride, tolerance))
+        target, cell_valid = cell_targets(margin, valid, height, width, model.stride)
+        positive = margin > 0
         keypoint = superpoint_keypoint_loss(out["score_logits"], target, cell_valid)
     total = desc + config.keypoint_weight * keypoint
     parts = {
