@@ -31,5 +31,7 @@ rule all:
         [f"results/{name}.csv" for name in TABLES],
         "results/figure_temporal.csv",
         "results/figure_matches.png",
+        "results/figure_nms_topk.csv",
+        "results/figure_lightglue_steps.csv",
         [f"results/extractors/{e}_homography.csv" for e in EXTRACTORS],
     default_target: True

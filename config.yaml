@@ -161,6 +161,9 @@ lightglue:
   official: {superpoint: null, disk: "bundled:disk_lightglue.pth"}
   finetune: [superpoint, disk]  # SiLK has no f.t. rows, as in the paper
   figure_extractor: disk       # results/figure_matches.png: Ours with this extractor's LightGlue (f.t. if any)
+  # results/figure_lightglue_steps.{csv,png}: a LightGlue for this extractor's main student trained for `steps`,
+  # its RPE AUC@20 on `num_pairs` test pairs measured at step 0 and every `every` steps (MNN beside it)
+  curve: {extractor: disk, init: finetune, steps: 240, every: 40, num_pairs: 30}
 
 evaluation:
   k: 1024                      # top-k keypoints (MVSEC)
@@ -173,6 +176,14 @@ evaluation:
   similarity:
     num_frames: 40
     infer_dt_ms: [50, 100, 200, 400, 800]
+  # results/figure_nms_topk.{csv,png} (supplement): the main student of one extractor, with MNN and its
+  # LightGlue, at every NMS radius x top-k; a subset of pairs and frames (models run once per item)
+  nms_topk:
+    extractor: superpoint      # the paper's figure is SuperPoint's
+    nms_radii: [0, 4, 9]
+    top_k: [128, 256, 512, 1024, 2048]
+    num_pairs: 30
+    num_frames: 20
 
 presets:
   smoke:
@@ -211,10 +222,12 @@ presets:
         representations: [voxel, stack]
         losses: [score, feats+score+desc]
         dt_ms: [200, 400]
-    lightglue: {k: 32, num_pairs: 6, val_pairs: 2, frame_stride: 2, steps: 2, batch: 2, checkpoint_every: 1, val_every: 2}
+    lightglue: {k: 32, num_pairs: 6, val_pairs: 2, frame_stride: 2, steps: 2, batch: 2, checkpoint_every: 1, val_every: 2,
+                curve: {steps: 2, every: 1, num_pairs: 4}}
     evaluation:
       k: 128
       similarity: {num_frames: 4, infer_dt_ms: [200, 400]}
+      nms_topk: {nms_radii: [0, 4], top_k: [64, 128], num_pairs: 20, num_frames: 4}   # holds the evaluation setting
   quick: {}
   paper:
     mvsec:
@@ -246,6 +259,8 @@ presets:
       student:
         full_resolution: {stage_channels: [64, 64, 128], detector_channels: 256}
     lightglue: {k: 1024, num_pairs: 20000, val_pairs: 200, frame_stride: 1, steps: 125000, batch: 8,
-                checkpoint_every: 2500, val_every: 2500}   # 50 epochs of 20000 pairs at batch 8
+                checkpoint_every: 2500, val_every: 2500,   # 50 epochs of 20000 pairs at batch 8
+                curve: {steps: 125000, every: 12500, num_pairs: 600}}
     evaluation:
       similarity: {num_frames: 400, infer_dt_ms: [50, 100, 200, 400, 800]}
+      nms_topk: {num_pairs: 600, num_frames: 400}

@@ -30,6 +30,13 @@ def _cmd_mlflow_init(args: argparse.Namespace) -> None:
     print(" ".join(f"{k}={v}" for k, v in ids.items()))
 
 
+def _cmd_provenance(args: argparse.Namespace) -> None:
+    from einexus.provenance import recorded_provenance
+
+    for key, value in recorded_provenance(args.result).items():
+        print(f"{key}: {value}")
+
+
 def _cmd_synth_calibration(args: argparse.Namespace) -> None:
     from einexus.steps.data import synthesize_calibration_step
 
@@ -183,6 +190,30 @@ def _cmd_lightglue(args: argparse.Namespace) -> None:
     )
 
 
+def _cmd_lightglue_curve(args: argparse.Namespace) -> None:
+    from einexus.steps.lightglue_curve import lightglue_curve_step
+
+    lightglue_curve_step(
+        _params(args.params),
+        args.init,
+        args.init_from,
+        args.extractor_file,
+        args.images,
+        args.events,
+        args.student,
+        args.pairs,
+        args.sequences,
+        args.image_features,
+        args.test_pairs,
+        args.test_sequences,
+        args.infer_dt_ms,
+        args.out,
+        args.csv,
+        args.figure,
+        args.run_id,
+    )
+
+
 def _cmd_download_mvsec_recording(args: argparse.Namespace) -> None:
     from einexus.steps.download import download_mvsec_recording_step
 
@@ -209,6 +240,23 @@ def _cmd_figure_matches(args: argparse.Namespace) -> None:
         args.sequences,
         args.infer_dt_ms,
         args.out,
+    )
+
+
+def _cmd_figure_nms_topk(args: argparse.Namespace) -> None:
+    from einexus.steps.nms_topk import figure_nms_topk_step
+
+    figure_nms_topk_step(
+        _params(args.params),
+        args.extractor_file,
+        args.student,
+        args.matcher_file,
+        args.pairs,
+        args.sequences,
+        args.infer_dt_ms,
+        args.out,
+        args.figure,
+        args.run_id,
     )
 
 
@@ -241,6 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_)
         p.set_defaults(func=func)
         return p
+
+    p = add("provenance", _cmd_provenance, "version, commit, config hash and seed of a result file's run")
+    p.add_argument("result", type=Path, help="a file the workflow wrote, with its .run_id beside it")
 
     p = add("mlflow-init", _cmd_mlflow_init, "create the MLflow store and one experiment per stage")
     p.add_argument("--artifact-root", type=Path, default=Path("mlartifacts"))
@@ -383,6 +434,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
 
+    p = add("lightglue-curve", _cmd_lightglue_curve, "train a LightGlue, measuring its test RPE AUC@20")
+    p.add_argument("--params", required=True)
+    p.add_argument("--init", required=True, choices=("scratch", "finetune"))
+    p.add_argument("--init-from", default=None, help="f.t.: a LightGlue file, or bundled:<file>")
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--images", type=Path, required=True, help="lightglue-images output")
+    p.add_argument("--events", type=Path, required=True, help="lightglue-events output")
+    p.add_argument("--student", type=Path, required=True)
+    p.add_argument("--pairs", type=Path, required=True, help="the training pairs file")
+    p.add_argument("--sequences", type=Path, nargs="+", required=True, help="rectified training sequences")
+    p.add_argument("--image-features", type=Path, required=True, help="the test image-feature store")
+    p.add_argument("--test-pairs", type=Path, required=True, help="the MVSEC-RPE pairs file")
+    p.add_argument("--test-sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--infer-dt-ms", type=int, required=True)
+    p.add_argument("--out", type=Path, required=True, help="the trained matcher")
+    p.add_argument("--csv", type=Path, required=True)
+    p.add_argument("--figure", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
     p = add("figure-matches", _cmd_figure_matches, "one method's matches on a few RPE pairs, by ground truth")
     p.add_argument("--params", required=True)
     p.add_argument("--method", required=True, choices=("image-image", "teacher-events", "ours"))
@@ -394,6 +464,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sequences", type=Path, nargs="+", required=True)
     p.add_argument("--infer-dt-ms", type=int, required=True)
     p.add_argument("--out", type=Path, required=True)
+
+    p = add("figure-nms-topk", _cmd_figure_nms_topk, "a student at each NMS radius x top-k, MNN and LG")
+    p.add_argument("--params", required=True)
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--student", type=Path, required=True)
+    p.add_argument("--matcher-file", type=Path, required=True, help="the student's trained LightGlue")
+    p.add_argument("--pairs", type=Path, required=True)
+    p.add_argument("--sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--infer-dt-ms", type=int, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--figure", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
 
     p = add("table", _cmd_table, "one of the paper's tables from evaluation summaries")
     p.add_argument("--params", required=True)

@@ -196,14 +196,44 @@ def _run(model: nn.Module, x: Tensor) -> dict[str, Tensor]:
         return model(x.to(device))
 
 
+def image_outputs(model: nn.Module, frame: np.ndarray) -> dict[str, Tensor]:
+    """An image extractor's outputs on a uint8 frame."""
+    return _run(model, image_tensor(frame))
+
+
 def image_features(model: nn.Module, frame: np.ndarray, cfg: DetectionConfig) -> Features:
     """An image extractor on a uint8 frame (no mask)."""
-    out = _run(model, image_tensor(frame))
+    out = image_outputs(model, frame)
     return extract_features(out, int(model.stride), cfg.k, cfg.border, cfg.nms_radius)
 
 
 def _window_mask(events: EventWindow, height: int, width: int, cfg: DetectionConfig) -> np.ndarray:
     return event_mask(events.x, events.y, height, width, authors_quirk=cfg.event_mask_quirk)
+
+
+def masked_features(
+    model: nn.Module, out: dict[str, Tensor], events: EventWindow, cfg: DetectionConfig
+) -> Features:
+    """Features of an event-based model's outputs ``out`` on ``events``, scores x the window's event mask."""
+    height, width = out["scores"].shape[-2:]
+    mask = _window_mask(events, height, width, cfg)
+    return extract_features(out, int(model.stride), cfg.k, cfg.border, cfg.nms_radius, mask=mask)
+
+
+def student_event_outputs(
+    model: nn.Module,
+    events: EventWindow,
+    representation: str,
+    num_bins: int,
+    t_range: tuple[float, float],
+    height: int,
+    width: int,
+) -> dict[str, Tensor]:
+    """The event extractor's outputs on the ``representation`` of a non-empty window ``t_range``."""
+    tensor = represent(
+        representation, events.x, events.y, events.t, events.p, num_bins, height, width, t_range=t_range
+    )
+    return _run(model, torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None])
 
 
 def student_event_features(
@@ -222,12 +252,8 @@ def student_event_features(
     """
     if len(events) == 0:
         return Features.empty(int(model.descriptor_dim))
-    tensor = represent(
-        representation, events.x, events.y, events.t, events.p, num_bins, height, width, t_range=t_range
-    )
-    out = _run(model, torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None])
-    mask = _window_mask(events, height, width, cfg)
-    return extract_features(out, int(model.stride), cfg.k, cfg.border, cfg.nms_radius, mask=mask)
+    out = student_event_outputs(model, events, representation, num_bins, t_range, height, width)
+    return masked_features(model, out, events, cfg)
 
 
 def teacher_event_features(
@@ -237,6 +263,4 @@ def teacher_event_features(
     if len(events) == 0:
         return Features.empty(int(model.descriptor_dim))
     count = event_count_image(events.x, events.y, events.p, height, width)
-    out = _run(model, torch.from_numpy(count)[None, None])
-    mask = _window_mask(events, height, width, cfg)
-    return extract_features(out, int(model.stride), cfg.k, cfg.border, cfg.nms_radius, mask=mask)
+    return masked_features(model, _run(model, torch.from_numpy(count)[None, None]), events, cfg)

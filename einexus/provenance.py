@@ -7,6 +7,9 @@ from pathlib import Path
 
 from einexus import __version__
 from einexus.config import config_hash
+from einexus.errors import DataError
+
+FIELDS = ("einexus_version", "git_commit", "git_dirty", "config_hash", "seed")
 
 
 def _git(*args: str, cwd: Path) -> str | None:
@@ -39,3 +42,23 @@ def provenance(config_slice: dict, seed: int | None = None) -> dict[str, str]:
     if seed is not None:
         out["seed"] = str(seed)
     return out
+
+
+def recorded_provenance(result: str | Path) -> dict[str, str]:
+    """The provenance of a result file, read from the MLflow run named in its ``<file>.run_id`` sidecar:
+    the run's id, stage, name and status, then ``FIELDS`` as the job recorded them."""
+    from einexus.tracking import recorded_run
+
+    sidecar = Path(f"{result}.run_id")
+    if not sidecar.is_file():
+        raise DataError(result, f"no {sidecar.name} beside it: not a result of the workflow")
+    run_id = sidecar.read_text().strip()
+    run = recorded_run(run_id, sidecar)
+    tags = run.data.tags
+    out = {
+        "run_id": run_id,
+        "stage": tags.get("stage", ""),
+        "run_name": run.info.run_name,
+        "status": run.info.status,
+    }
+    return out | {field: tags.get(field, "not recorded") for field in FIELDS}

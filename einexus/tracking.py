@@ -41,6 +41,23 @@ def retry(fn: Callable[..., T], *args: Any, attempts: int = 12, **kwargs: Any) -
     raise AssertionError("unreachable")
 
 
+def recorded_run(run_id: str, path: str | Path, client: Any = None) -> Any:
+    """The MLflow run ``run_id`` that ``path`` names; one-line DataError if the store lacks it."""
+    import mlflow
+    from mlflow.exceptions import MlflowException
+
+    from einexus.errors import DataError
+
+    client = client or mlflow.MlflowClient(tracking_uri=tracking_uri())
+    try:
+        return retry(client.get_run, run_id)
+    except MlflowException as err:
+        if err.error_code == "RESOURCE_DOES_NOT_EXIST":
+            raise DataError(path, f"run_id {run_id} is not in the MLflow store {tracking_uri()}") from None
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise DataError(path, f"cannot look up MLflow run {run_id}: {first}") from None
+
+
 def init_tracking(artifact_root: str | Path, stages: tuple[str, ...] = STAGES) -> dict[str, str]:
     """Create the store and one experiment per stage (main process only); returns name -> id."""
     import mlflow

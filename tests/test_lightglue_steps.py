@@ -20,6 +20,8 @@ from einexus.models.matcher_io import load_matcher  # noqa: E402
 from einexus.report.figure_matches import match_labels  # noqa: E402
 from einexus.steps import evaluate as evaluate_steps  # noqa: E402
 from einexus.steps import lightglue as steps  # noqa: E402
+from einexus.steps.lightglue_curve import lightglue_curve_step  # noqa: E402
+from einexus.steps.nms_topk import figure_nms_topk_step  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -165,6 +167,71 @@ def test_scratch_then_finetune_and_rpe_with_the_trained_matcher(setup):
             out["id"],
             tuned,
         )
+
+
+def test_nms_topk_sweep_equals_the_evaluation_at_its_setting(setup):
+    """At the evaluation's own (NMS 2, top-32), on all pairs, the sweep must reproduce rpe_step's AUC@20 by
+    MNN and by LightGlue; the other settings differ in their keypoint counts."""
+    root = setup["root"]
+    tuned = train(setup, "Ours", "scratch", None, "ours_sweep.pt")
+    features = root / "sweep_images.h5"
+    evaluate_steps.image_features_step(
+        params(), root / "superpoint.pt", setup["pairs"], setup["seqs"], features, root / "sf.id"
+    )
+    auc = {}
+    for name, matcher in (("mnn", None), ("lg", tuned)):
+        out = {k: root / f"sweep_{name}.{k}" for k in ("csv", "summary", "id")}
+        evaluate_steps.rpe_step(
+            params(), "Ours", root / "superpoint.pt", features, root / "student.pt", setup["pairs"],
+            setup["seqs"], 100, out["csv"], out["summary"], out["id"], matcher,
+        )  # fmt: skip
+        auc[name] = pd.read_csv(out["summary"]).iloc[0]["rpe_auc@20"] / 100
+    p = params()
+    p["evaluation"]["nms_topk"] = {
+        "extractor": "superpoint", "nms_radii": [0, 2], "top_k": [8, 32], "num_pairs": 20, "num_frames": 2
+    }  # fmt: skip
+    csv, png, run_id = root / "sweep.csv", root / "sweep.png", root / "sweep.id"
+    models = (root / "superpoint.pt", root / "student.pt", tuned)
+    figure_nms_topk_step(p, *models, setup["pairs"], setup["seqs"], 100, csv, png, run_id)
+    sweep = pd.read_csv(csv)
+    assert len(sweep) == 3 * 4 and png.stat().st_size > 10_000
+    at = sweep[(sweep["nms_radius"] == 2) & (sweep["top_k"] == 32)].set_index("metric")["value"]
+    assert at["rpe_auc@20_mnn"] == pytest.approx(auc["mnn"], abs=1e-12)
+    assert at["rpe_auc@20_lg"] == pytest.approx(auc["lg"], abs=1e-12)
+    assert sweep["num_items"].max() == 12 and sweep["paper"].isna().all()  # the paper has no k = 8 or 32
+    run = mlflow.MlflowClient().get_run(run_id.read_text().strip())
+    assert run.data.metrics["rpe_auc_at_20_lg/nms2_k32"] == pytest.approx(auc["lg"])
+
+
+def test_lightglue_curve_ends_where_rpe_with_its_matcher_does(setup):
+    """Points at steps 0, 1, 2 and MNN; the last point is rpe_step's AUC@20 with the saved matcher."""
+    root = setup["root"]
+    features = root / "curve_images.h5"
+    evaluate_steps.image_features_step(
+        params(), root / "superpoint.pt", setup["pairs"], setup["seqs"], features, root / "cf.id"
+    )
+    p = params()
+    curve_cfg = {"extractor": "superpoint", "init": "scratch", "steps": 2, "every": 1, "num_pairs": 20}
+    p["lightglue"]["curve"] = curve_cfg
+    out = {k: root / f"curve.{k}" for k in ("pt", "csv", "png", "id")}
+    lightglue_curve_step(
+        p, "scratch", None, root / "superpoint.pt", root / "images.h5", root / "events.h5",
+        root / "student.pt", setup["pairs"], setup["seqs"], features, setup["pairs"], setup["seqs"], 100,
+        out["pt"], out["csv"], out["png"], out["id"],
+    )  # fmt: skip
+    curve = pd.read_csv(out["csv"])
+    lg = curve[curve["matcher"] == "LG (f.s.)"]
+    assert lg["step"].tolist() == [0, 1, 2] and (curve["matcher"] == "MNN").sum() == 1
+    assert curve["num_pairs"].eq(12).all() and out["png"].stat().st_size > 10_000
+    assert not (root / "curve.pt.curve.json").exists() and not (root / "curve.pt.ckpt").exists()
+    run = mlflow.MlflowClient().get_run(out["id"].read_text().strip())
+    assert run.data.metrics["test_rpe_auc_at_20"] == pytest.approx(lg["rpe_auc@20"].iloc[-1])
+    summary = {k: root / f"curve_rpe.{k}" for k in ("csv", "summary", "id")}
+    evaluate_steps.rpe_step(
+        params(), "Ours", root / "superpoint.pt", features, root / "student.pt", setup["pairs"],
+        setup["seqs"], 100, summary["csv"], summary["summary"], summary["id"], out["pt"],
+    )  # fmt: skip
+    assert lg["rpe_auc@20"].iloc[-1] == pytest.approx(pd.read_csv(summary["summary"]).iloc[0]["rpe_auc@20"])
 
 
 def test_match_labels_follow_the_ground_truth():

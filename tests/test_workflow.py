@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import http.server
 import json
+import os
 import shutil
 import sqlite3
 import subprocess
@@ -14,6 +15,7 @@ import zipfile
 
 import numpy as np
 import pandas as pd
+import pytest
 import yaml
 from conftest import ROOT, run_snakemake, smoke_workdir
 
@@ -56,6 +58,29 @@ def test_mlflow_runs_recorded(smoke_run):
     stages = {"data", "benchmark", "extractors", "lfd", "matcher", "evaluate", "tables"}
     assert {by_id[i][2] for i in run_ids} == stages
     assert metric == (20.0,)
+
+
+def test_provenance_command_prints_what_the_tables_run_recorded(smoke_run):
+    proc = subprocess.run(
+        [sys.executable, "-m", "einexus", "provenance", "results/table_rpe.csv"],
+        cwd=smoke_run, capture_output=True, text=True, env=_mlflow_env(smoke_run),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    printed = dict(line.split(": ", 1) for line in proc.stdout.splitlines())
+    assert printed["run_id"] == (smoke_run / "results/table_rpe.csv.run_id").read_text().strip()
+    assert printed["status"] == "FINISHED" and printed["stage"] == "tables"
+    assert printed["einexus_version"] and len(printed["config_hash"]) >= 8 and printed["seed"] == "0"
+    assert printed["git_dirty"] in ("true", "false")
+    missing = subprocess.run(
+        [sys.executable, "-m", "einexus", "provenance", "config.yaml"],
+        cwd=smoke_run, capture_output=True, text=True, env=_mlflow_env(smoke_run),
+    )  # fmt: skip
+    assert missing.returncode != 0 and "config.yaml" in missing.stderr and "run_id" in missing.stderr
+    assert len(missing.stderr.strip().splitlines()) == 1
+
+
+def _mlflow_env(work):
+    return {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{work / 'mlflow.db'}"}
 
 
 def test_lfd_runs_share_the_param_names_that_ablations_are_compared_by(smoke_run):
@@ -107,6 +132,25 @@ def test_tables_name_their_weights_and_come_from_recorded_runs(smoke_run):
     for name in ("superpoint", "silk", "disk"):
         report = pd.read_csv(smoke_run / f"results/extractors/{name}_homography.csv")
         assert {"sift", "orb"} <= set(report["method"].str.lower())
+
+
+def test_nms_topk_sweep_agrees_with_the_evaluation_at_its_own_setting(smoke_run):
+    """The sweep's grid holds the smoke evaluation's own setting (NMS 4, top-128) and, in smoke, all pairs
+    and the similarity frames: there it must give exactly the tables' SuperPoint Ours values."""
+    sweep = pd.read_csv(smoke_run / "results/figure_nms_topk.csv")
+    assert len(sweep) == 3 * 2 * 2  # {Rep@1, AUC@20 MNN, AUC@20 LG} x NMS {0, 4} x top-k {64, 128}
+    assert sweep["value"].between(0, 1).all() and sweep["run_id"].nunique() == 1
+    assert sweep["run_id"].iloc[0] == (smoke_run / "results/figure_nms_topk.csv.run_id").read_text().strip()
+    assert sweep["student_source"].str.startswith("trained:einexus LFD").all()
+    assert (smoke_run / "results/figure_nms_topk.png").stat().st_size > 10_000
+    at = sweep[(sweep["nms_radius"] == 4) & (sweep["top_k"] == 128)].set_index("metric")["value"]
+    similarity = pd.read_csv(smoke_run / "results/table_similarity.csv")
+    ours = similarity[(similarity["extractor"] == "SuperPoint") & (similarity["method"] == "Ours")]
+    assert at["repeatability@1"] == pytest.approx(ours["repeatability@1"].iloc[0], abs=1e-9)
+    rpe = pd.read_csv(smoke_run / "results/table_rpe.csv")
+    rpe = rpe[(rpe["extractor"] == "SuperPoint") & (rpe["method"] == "Ours")].set_index("matcher")
+    assert at["rpe_auc@20_mnn"] == pytest.approx(rpe.loc["MNN", "rpe_auc@20"] / 100, abs=1e-9)
+    assert at["rpe_auc@20_lg"] == pytest.approx(rpe.loc["LG (f.t.)", "rpe_auc@20"] / 100, abs=1e-9)
 
 
 def _planned_jobs(proc: subprocess.CompletedProcess) -> dict[str, int]:

@@ -23,7 +23,7 @@ from typing import Any
 from einexus.errors import DataError
 from einexus.evaluate.summary import COMMON_COLUMNS, METRIC_COLUMNS
 from einexus.models.registry import DISPLAY_NAMES
-from einexus.tracking import metric_key, retry, tracking_uri
+from einexus.tracking import metric_key, recorded_run, tracking_uri
 
 # the summary contract is the evaluation's own (``evaluate.summary``); read here, never restated
 BASE_COLUMNS = tuple(COMMON_COLUMNS)
@@ -164,17 +164,8 @@ def _same(a: float, b: float) -> bool:
 
 def check_recorded(summary: Summary, client: Any = None) -> None:
     """One-line DataError unless ``summary.run_id`` is a FINISHED run that logged the summary's numbers."""
-    from mlflow.exceptions import MlflowException
-
-    client = client or _client()
     path, run_id = summary.path, summary.run_id
-    try:
-        run = retry(client.get_run, run_id)
-    except MlflowException as err:
-        if err.error_code == "RESOURCE_DOES_NOT_EXIST":
-            raise DataError(path, f"run_id {run_id} is not in the MLflow store {tracking_uri()}") from None
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise DataError(path, f"cannot look up MLflow run {run_id}: {first}") from None
+    run = recorded_run(run_id, path, client)
     if run.info.status != "FINISHED":
         raise DataError(path, f"MLflow run {run_id} is {run.info.status}, not FINISHED")
     logged = run.data.metrics

@@ -89,6 +89,56 @@ class FeatureCache:
         return len(self._store)
 
 
+@dataclass(frozen=True)
+class JobModels:
+    """The models one evaluation job runs, checked against each other: E_I, the student of Ours (if any)
+    and the matcher (MNN, or a LightGlue trained on exactly these features)."""
+
+    extractor: str
+    teacher: Any
+    student: Any | None
+    info: StudentInfo | None
+    matcher: MatcherConfig | LightGlueMatcher
+    matcher_info: MatcherInfo | None
+
+    @classmethod
+    def load(
+        cls,
+        evaluation: dict,
+        task: str,
+        method: str,
+        extractor_file: Path,
+        student_file: Path | None,
+        matcher_file: Path | None = None,
+        image_size: tuple[int, int] = (0, 0),
+    ) -> JobModels:
+        if method not in TASK_METHODS[task]:
+            raise EinexusError(
+                f"evaluate {task}: unknown method {method!r}; expected one of {', '.join(TASK_METHODS[task])}"
+            )
+        if (method == OURS) != (student_file is not None):
+            need = "needs a student file" if method == OURS else "takes no student file"
+            raise EinexusError(f"evaluate {task}: method {method!r} {need}")
+        name, teacher = load_image_extractor(extractor_file)
+        student, info = None, None
+        if student_file is not None:
+            student, info = load_student(student_file)
+            if info.extractor != name:
+                raise DataError(
+                    student_file, f"student of {info.extractor!r}, but the image extractor is {name!r}"
+                )
+            if info.teacher_source != teacher.weights_source:
+                raise DataError(
+                    student_file,
+                    f"distilled from teacher weights {info.teacher_source!r}, but {extractor_file} holds "
+                    f"{teacher.weights_source!r}",
+                )
+        matcher, matcher_info = MatcherConfig.from_params(evaluation), None
+        if matcher_file is not None:
+            matcher, matcher_info = _lightglue(matcher_file, task, method, name, teacher, info, image_size)
+        return cls(name, teacher, student, info, matcher, matcher_info)
+
+
 @dataclass
 class Evaluator:
     """The models of one job and how each side's features are made."""
@@ -118,45 +168,24 @@ class Evaluator:
         matcher_file: Path | None = None,
         image_size: tuple[int, int] = (0, 0),
     ) -> Evaluator:
-        if method not in TASK_METHODS[task]:
-            raise EinexusError(
-                f"evaluate {task}: unknown method {method!r}; expected one of {', '.join(TASK_METHODS[task])}"
-            )
-        if (method == OURS) != (student_file is not None):
-            need = "needs a student file" if method == OURS else "takes no student file"
-            raise EinexusError(f"evaluate {task}: method {method!r} {need}")
         evaluation = params["evaluation"]
-        name, teacher = load_image_extractor(extractor_file)
-        student, info = None, None
-        if student_file is not None:
-            student, info = load_student(student_file)
-            if info.extractor != name:
-                raise DataError(
-                    student_file, f"student of {info.extractor!r}, but the image extractor is {name!r}"
-                )
-            if info.teacher_source != teacher.weights_source:
-                raise DataError(
-                    student_file,
-                    f"distilled from teacher weights {info.teacher_source!r}, but {extractor_file} holds "
-                    f"{teacher.weights_source!r}",
-                )
+        models = JobModels.load(
+            evaluation, task, method, extractor_file, student_file, matcher_file, image_size
+        )
         dt = None if method == IMAGE_IMAGE else int(infer_dt_ms)
         if dt is not None and dt <= 0:
             raise EinexusError(f"evaluate {task}: infer_dt_ms must be positive, got {infer_dt_ms}")
         detection = DetectionConfig.from_params(evaluation)
-        matcher, matcher_info = MatcherConfig.from_params(evaluation), None
-        if matcher_file is not None:
-            matcher, matcher_info = _lightglue(matcher_file, task, method, name, teacher, info, image_size)
         return cls(
             method=method,
-            extractor=name,
-            teacher=teacher,
-            images=ImageFeatureStore.open(image_features_file, teacher.weights_source, detection),
-            student=student,
-            info=info,
+            extractor=models.extractor,
+            teacher=models.teacher,
+            images=ImageFeatureStore.open(image_features_file, models.teacher.weights_source, detection),
+            student=models.student,
+            info=models.info,
             detection=detection,
-            matcher=matcher,
-            matcher_info=matcher_info,
+            matcher=models.matcher,
+            matcher_info=models.matcher_info,
             min_matches=int(evaluation.get("min_matches", 5)),
             infer_dt_ms=dt,
         )
@@ -295,14 +324,16 @@ def _finish(
     run.log_artifact(summary)
 
 
-def _progress(total: int, desc: str) -> tqdm:
+def progress_bar(total: int, desc: str) -> tqdm:
+    """A tqdm bar updated every ``tqdm_mininterval`` seconds."""
     return tqdm(total=total, desc=desc, mininterval=tqdm_mininterval())
 
 
 # ---------------------------------------------------------------------------------------------- RPE
 
 
-def _read_rpe_pairs(path: Path, seqs: dict[str, Sequence]) -> pd.DataFrame:
+def read_rpe_pairs(path: Path, seqs: dict[str, Sequence]) -> pd.DataFrame:
+    """The pairs file, checked against the open sequences (one-line DataError naming the file)."""
     try:
         df = read_pairs(path)
     except (OSError, ValueError) as error:
@@ -328,7 +359,7 @@ def evaluate_rpe(ev: Evaluator, pairs: pd.DataFrame, seqs: dict[str, Sequence]) 
     event_keys = [(s, float(t)) for s, t in zip(pairs["sequence"], pairs["event_t"], strict=True)]
     events = FeatureCache(Counter(event_keys) if ev.event_based else Counter())
     rows = []
-    with _progress(len(pairs), f"rpe {ev.extractor} {ev.method}") as bar:
+    with progress_bar(len(pairs), f"rpe {ev.extractor} {ev.method}") as bar:
         for rec in pairs.to_dict("records"):
             s = rec["sequence"]
             seq = seqs[s]
@@ -347,14 +378,15 @@ def evaluate_rpe(ev: Evaluator, pairs: pd.DataFrame, seqs: dict[str, Sequence]) 
     return pd.DataFrame(rows, columns=PAIR_COLUMNS + pose.METRIC_COLUMNS)
 
 
-def _image_size(seqs: dict[str, Sequence]) -> tuple[int, int]:
+def image_size_of(seqs: dict[str, Sequence]) -> tuple[int, int]:
+    """``(width, height)`` shared by all sequences, as LightGlue normalises keypoints by it."""
     sizes = {(seq.width, seq.height) for seq in seqs.values()}
     if len(sizes) != 1:
         raise EinexusError(f"the test sequences differ in size ({sorted(sizes)}); LightGlue needs one")
     return sizes.pop()
 
 
-def _open_rpe(
+def open_rpe(
     stack: contextlib.ExitStack,
     params: dict,
     method: str,
@@ -368,7 +400,7 @@ def _open_rpe(
 ) -> tuple[Evaluator, dict[str, Sequence], pd.DataFrame]:
     """The sequences, the RPE evaluator (its stores closed with ``stack``) and the checked pairs table."""
     seqs = open_sequences(stack, sequences)
-    size = _image_size(seqs) if matcher_file is not None else (0, 0)
+    size = image_size_of(seqs) if matcher_file is not None else (0, 0)
     ev = Evaluator.load(
         params,
         "rpe",
@@ -381,7 +413,7 @@ def _open_rpe(
         size,
     )
     stack.enter_context(ev.images)
-    return ev, seqs, _read_rpe_pairs(Path(pairs), seqs)
+    return ev, seqs, read_rpe_pairs(Path(pairs), seqs)
 
 
 def rpe_step(
@@ -406,7 +438,7 @@ def rpe_step(
     seed = params.get("seed")
     tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
     with contextlib.ExitStack() as stack:
-        ev, seqs, pair_table = _open_rpe(
+        ev, seqs, pair_table = open_rpe(
             stack, params, method, extractor_file, image_features_file, student_file, pairs, sequences,
             infer_dt_ms, matcher_file,
         )  # fmt: skip
@@ -416,6 +448,13 @@ def rpe_step(
 
 
 # ---------------------------------------------------------------------------------------- similarity
+
+
+def evenly(table: pd.DataFrame, count: int) -> pd.DataFrame:
+    """``count`` rows of ``table`` spread evenly over it (all of them if it has fewer)."""
+    if len(table) <= count:
+        return table
+    return table.iloc[np.round(np.linspace(0, len(table) - 1, count)).astype(int)]
 
 
 def select_frames(seqs: dict[str, Sequence], num_frames: int, max_dt_s: float) -> list[tuple[str, int]]:
@@ -456,7 +495,7 @@ def evaluate_similarity(
 ) -> pd.DataFrame:
     """One row per frame: ``sequence, image_index, image_t`` and ``similarity.METRIC_COLUMNS``."""
     rows = []
-    with _progress(len(frames), f"similarity {ev.extractor} {ev.method}") as bar:
+    with progress_bar(len(frames), f"similarity {ev.extractor} {ev.method}") as bar:
         for name, index in frames:
             seq = seqs[name]
             t = float(seq.image_t[index])
@@ -513,7 +552,7 @@ def figure_matches_step(
 ) -> None:
     """``report.figure_matches`` on the first ``benchmark.figure_pairs`` RPE pairs, as the RPE job matches."""
     with contextlib.ExitStack() as stack:
-        ev, seqs, table = _open_rpe(
+        ev, seqs, table = open_rpe(
             stack, params, method, extractor_file, image_features_file, student_file, pairs, sequences,
             infer_dt_ms, matcher_file,
         )  # fmt: skip
@@ -559,7 +598,7 @@ def image_features_step(
     tags = {"rule": "image_features", **provenance(params, params.get("seed"))}
     with contextlib.ExitStack() as stack:
         seqs = open_sequences(stack, sequences)
-        table = _read_rpe_pairs(Path(pairs), seqs)
+        table = read_rpe_pairs(Path(pairs), seqs)
         frames = similarity_frames(params, seqs)
         for side in ("image0_index", "image1_index"):
             frames += [(s, int(i)) for s, i in zip(table["sequence"], table[side], strict=True)]

@@ -28,7 +28,7 @@ from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import load_student
 from einexus.provenance import provenance
 from einexus.tracking import job_run
-from einexus.train.lightglue import LightGlueParams, train_lightglue
+from einexus.train.lightglue import LightGlueParams, Validation, train_lightglue
 from einexus.train.lightglue_data import build_pair_set, select_training_pairs
 
 IMAGE_IMAGE, OURS = "Image-Image", "Ours"
@@ -129,8 +129,10 @@ def lightglue_step(
     sequences: list[Path],
     out: Path,
     run_id: Path,
+    on_validate: Validation | None = None,
 ) -> None:
-    """Train one LightGlue and save it with ``matcher_io.save_matcher`` (module docstring)."""
+    """Train one LightGlue and save it with ``matcher_io.save_matcher`` (module docstring);
+    ``on_validate``: see ``train.lightglue.train_lightglue``."""
     if method not in METHOD_SLUGS.values():
         raise EinexusError(f"unknown LightGlue method {method!r}; expected one of {', '.join(METHOD_SLUGS)}")
     if init not in INITS:
@@ -193,7 +195,7 @@ def lightglue_step(
                 [(0, {"train_pairs": len(train), "val_pairs": len(val), "positives_per_pair": positives})]
             )
             final = train_lightglue(
-                model, train, val, train_params, seed, checkpoint, run_params, run.log_steps
+                model, train, val, train_params, seed, checkpoint, run_params, run.log_steps, on_validate
             )
             run.log_metrics({f"final_{k}": v for k, v in final.items()}, lg["steps"])
             save_matcher(model, matcher, out)

@@ -26,6 +26,8 @@ from einexus.train.checkpointing import resume_or_start, save_checkpoint
 from einexus.train.lightglue_data import PairSet
 from einexus.train.lightglue_loss import lightglue_loss
 
+Validation = Callable[[int, LightGlue], dict[str, float]]  # (step, model) -> metrics, see train_lightglue
+
 
 @dataclass(frozen=True)
 class LightGlueParams:
@@ -85,6 +87,14 @@ def match_precision_recall(model: LightGlue, pairs: PairSet, batch: int = 8) -> 
     }
 
 
+def _validated(on_validate: Validation, step: int, model: LightGlue) -> dict[str, float]:
+    """``on_validate``'s metrics, with the model back in training mode afterwards."""
+    with torch.inference_mode():
+        metrics = on_validate(step, model)
+    model.train()
+    return metrics
+
+
 def train_lightglue(
     model: LightGlue,
     train: PairSet,
@@ -94,8 +104,13 @@ def train_lightglue(
     checkpoint: Path,
     config: dict,
     log: Callable[[list[tuple[int, dict[str, float]]]], None],
+    on_validate: Validation | None = None,
 ) -> dict[str, float]:
-    """Run (or resume) a training; ``log([(step, metrics), ...])`` gets losses and validations."""
+    """Run (or resume) a training; ``log([(step, metrics), ...])`` gets losses and validations.
+
+    ``on_validate(step, model)``, if given, runs at step 0 (a fresh start) and with every validation; its
+    metrics are logged with the validation's (e.g. an evaluation curve against steps).
+    """
     if len(train) < params.batch:
         raise EinexusError(
             f"{len(train)} LightGlue training pairs are fewer than one batch of {params.batch}"
@@ -106,6 +121,8 @@ def train_lightglue(
     model.train()
     last: dict[str, float] = {}
     pending: list[tuple[int, dict[str, float]]] = []
+    if on_validate is not None and start == 0:
+        pending.append((0, _validated(on_validate, 0, model)))
     progress = tqdm(
         range(start, params.steps),
         desc="LightGlue",
@@ -127,7 +144,8 @@ def train_lightglue(
         pending.append((step + 1, last))
         done = step + 1 == params.steps
         if (step + 1) % params.val_every == 0 or done:
-            pending.append((step + 1, match_precision_recall(model, val)))
+            extra = _validated(on_validate, step + 1, model) if on_validate is not None else {}
+            pending.append((step + 1, match_precision_recall(model, val) | extra))
         if (step + 1) % params.checkpoint_every == 0 or done:
             save_checkpoint(checkpoint, model, optimizer, None, config, epoch, step + 1, None, None)
             log(pending)  # what is logged is what a resumed run will not repeat

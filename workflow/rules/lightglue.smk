@@ -171,3 +171,71 @@ rule figure_matches:
         " --image-features {input.images} --student {input.student:q} --matcher-file {input.matcher:q}"
         " --pairs {input.pairs} --sequences {input.sequences} --infer-dt-ms {params.infer_dt_ms}"
         " --out {output} &> {log}"
+
+
+SWEEP_EXTRACTOR = CFG["evaluation"]["nms_topk"]["extractor"]
+SWEEP_INIT = "finetune" if SWEEP_EXTRACTOR in LG["finetune"] else "scratch"
+
+
+rule figure_nms_topk:
+    input:
+        model=image_extractor(SWEEP_EXTRACTOR),
+        student=student(SWEEP_EXTRACTOR, MAIN_STUDENT),
+        matcher=matcher(SWEEP_EXTRACTOR, f"ours-{MAIN_STUDENT}", SWEEP_INIT),
+        pairs=MVSEC_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        csv="results/figure_nms_topk.csv",
+        png="results/figure_nms_topk.png",
+        run_id="results/figure_nms_topk.csv.run_id",
+    params:
+        cfg=lambda w: params_json("evaluation"),
+        infer_dt_ms=RPE_DT_MS,
+    log:
+        "logs/lightglue/figure_nms_topk.log",
+    benchmark:
+        "logs/bench/figure_nms_topk.tsv"
+    shell:
+        "einexus figure-nms-topk --params {params.cfg:q} --extractor-file {input.model}"
+        " --student {input.student:q} --matcher-file {input.matcher:q} --pairs {input.pairs}"
+        " --sequences {input.sequences} --infer-dt-ms {params.infer_dt_ms} --out {output.csv}"
+        " --figure {output.png} --run-id {output.run_id} &> {log}"
+
+
+CURVE = LG["curve"]
+
+
+rule figure_lightglue_steps:
+    input:
+        unpack(lambda w: lightglue_init_input(CURVE["extractor"], f"ours-{MAIN_STUDENT}", CURVE["init"])),
+        model=image_extractor(CURVE["extractor"]),
+        images=f"data/lightglue/mvsec/{CURVE['extractor']}/train_images.h5",
+        events=f"data/lightglue/mvsec/{CURVE['extractor']}/train_events_{MAIN_STUDENT}.h5",
+        student=student(CURVE["extractor"], MAIN_STUDENT),
+        pairs=MVSEC_TRAIN_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TRAIN],
+        image_features=IMAGE_FEATURES.format(extractor=CURVE["extractor"]),
+        test_pairs=MVSEC_PAIRS,
+        test_sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        matcher=f"models/lightglue/mvsec/{CURVE['extractor']}/curve_{CURVE['init']}.pt",
+        csv="results/figure_lightglue_steps.csv",
+        png="results/figure_lightglue_steps.png",
+        run_id="results/figure_lightglue_steps.csv.run_id",
+    params:
+        cfg=lambda w: params_json("lightglue", "evaluation", "benchmark"),
+        init=CURVE["init"],
+        init_from=lambda w: lightglue_init_from(CURVE["extractor"], f"ours-{MAIN_STUDENT}", CURVE["init"]),
+        infer_dt_ms=RPE_DT_MS,
+    log:
+        "logs/lightglue/figure_lightglue_steps.log",
+    benchmark:
+        "logs/bench/figure_lightglue_steps.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} lightglue-curve --params {params.cfg:q} --init {params.init}"
+        " {params.init_from} --extractor-file {input.model} --images {input.images} --events {input.events:q}"
+        " --student {input.student:q} --pairs {input.pairs} --sequences {input.sequences}"
+        " --image-features {input.image_features} --test-pairs {input.test_pairs}"
+        " --test-sequences {input.test_sequences} --infer-dt-ms {params.infer_dt_ms} --out {output.matcher}"
+        " --csv {output.csv} --figure {output.png} --run-id {output.run_id} &> {log}"

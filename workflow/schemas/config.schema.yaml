@@ -267,7 +267,7 @@ properties:
     type: object
     additionalProperties: false
     required: [k, num_pairs, val_pairs, frame_stride, steps, batch, lr, checkpoint_every, val_every, official,
-               finetune, figure_extractor]
+               finetune, figure_extractor, curve]
     properties:
       k: {type: integer, minimum: 1}
       num_pairs: {type: integer, minimum: 1}
@@ -287,10 +287,21 @@ properties:
           disk: {type: [string, "null"], minLength: 1}
       finetune: {type: array, uniqueItems: true, items: {type: string, enum: [superpoint, silk, disk]}}
       figure_extractor: {type: string, enum: [superpoint, silk, disk]}
+      curve:
+        type: object
+        additionalProperties: false
+        required: [extractor, init, steps, every, num_pairs]
+        properties:
+          extractor: {type: string, enum: [superpoint, silk, disk]}
+          init: {type: string, enum: [scratch, finetune]}
+          steps: {type: integer, minimum: 1}
+          every: {type: integer, minimum: 1}
+          num_pairs: {type: integer, minimum: 1}
   evaluation:
     type: object
     additionalProperties: false
-    required: [k, border, nms_radius, matcher, min_matches, count_failures, event_mask_quirk, similarity]
+    required: [k, border, nms_radius, matcher, min_matches, count_failures, event_mask_quirk, similarity,
+               nms_topk]
     properties:
       k: {type: integer, minimum: 1}
       border: {type: integer, minimum: 0}
@@ -313,3 +324,13 @@ properties:
         properties:
           num_frames: {type: integer, minimum: 1}
           infer_dt_ms: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/dt_ms"}}
+      nms_topk:
+        type: object
+        additionalProperties: false
+        required: [extractor, nms_radii, top_k, num_pairs, num_frames]
+        properties:
+          extractor: {type: string, enum: [superpoint, silk, disk]}
+          nms_radii: {type: array, minItems: 1, uniqueItems: true, items: {type: integer, minimum: 0}}
+          top_k: {type: array, minItems: 1, uniqueItems: true, items: {type: integer, minimum: 1}}
+          num_pairs: {type: integer, minimum: 1}
+          num_frames: {type: integer, minimum: 1}

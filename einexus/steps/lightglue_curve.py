@@ -1,0 +1,121 @@
+"""RPE AUC@20 of a LightGlue against its training steps: what longer training (the paper preset) buys.
+
+One job trains a LightGlue for the main student of ``lightglue.curve.extractor`` (Ours, ``curve.init``) for
+``curve.steps`` steps, as ``lightglue_step`` trains the table's matchers but validating every
+``curve.every`` steps, and at step 0 and at each validation it evaluates the matcher by RPE on
+``curve.num_pairs`` test pairs, evenly spaced. Both sides' features of those pairs are computed once. MNN
+on the same pairs is the reference line. The points measured so far are kept beside the checkpoint
+(``<matcher>.curve.json``), so a resumed job keeps what the interrupted one measured. The training's MLflow
+run (stage "matcher") logs each point as ``test_rpe_auc@20`` at its step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from einexus.benchmark import POSE_COLUMNS
+from einexus.evaluate import pose
+from einexus.evaluate.summary import summarize
+from einexus.io import atomic_path
+from einexus.models.lightglue import LightGlueMatcher
+from einexus.models.matcher_io import INITS
+from einexus.report.figure_lightglue_steps import plot_curve
+from einexus.report.tables import write_csv
+from einexus.steps.evaluate import OURS, Evaluator, evenly, image_size_of, open_rpe
+from einexus.steps.lightglue import lightglue_step
+
+COLUMNS = ["step", "matcher", "rpe_auc@20", "num_pairs", "extractor", "student_source", "run_id"]
+
+
+class TestPairs:
+    """The curve's test pairs with both sides' features, computed once; ``auc(matcher)`` evaluates one."""
+
+    def __init__(self, ev: Evaluator, table: pd.DataFrame, seqs: dict, count_failures: bool):
+        self.ev, self.count_failures, self.items = ev, count_failures, []
+        for rec in table.to_dict("records"):
+            seq = seqs[rec["sequence"]]
+            f0, n_events = ev.event_side(seq, float(rec["event_t"]))
+            f1 = ev.image_side(rec["sequence"], int(rec["image1_index"]))
+            T = np.array([rec[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
+            self.items.append((f0, f1, n_events, T, seq.K))
+
+    def auc(self, matcher) -> float:
+        """RPE AUC@20 (percent, as in Table 2) of ``matcher`` on these pairs."""
+        rows = [
+            pose.evaluate_pair(f0, f1, K, K, T, matcher, self.ev.min_matches, n_events)
+            for f0, f1, n_events, T, K in self.items
+        ]
+        return float(summarize(pd.DataFrame(rows), "rpe", {}, self.count_failures).iloc[0]["rpe_auc@20"])
+
+
+def _read_points(path: Path) -> dict[int, float]:
+    return {int(k): float(v) for k, v in json.loads(path.read_text()).items()} if path.is_file() else {}
+
+
+def _write_points(points: dict[int, float], path: Path) -> None:
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps({str(k): v for k, v in sorted(points.items())}))
+
+
+def lightglue_curve_step(
+    params: dict,
+    init: str,
+    init_from: str | None,
+    extractor_file: Path,
+    images_file: Path,
+    events_file: Path,
+    student_file: Path,
+    train_pairs: Path,
+    train_sequences: list[Path],
+    test_image_features: Path,
+    test_pairs: Path,
+    test_sequences: list[Path],
+    infer_dt_ms: int,
+    out_matcher: Path,
+    out_csv: Path,
+    out_png: Path,
+    run_id: Path,
+) -> None:
+    """Train with the curve's schedule, measuring the test AUC@20 along the way (module docstring)."""
+    curve = params["lightglue"]["curve"]
+    training = copy.deepcopy(params)
+    every = int(curve["every"])
+    training["lightglue"].update(steps=int(curve["steps"]), val_every=every, checkpoint_every=every)
+    points_file = out_matcher.with_name(out_matcher.name + ".curve.json")
+    with contextlib.ExitStack() as stack:
+        ev, seqs, table = open_rpe(
+            stack, params, OURS, extractor_file, test_image_features, student_file, test_pairs,
+            test_sequences, infer_dt_ms, None,
+        )  # fmt: skip
+        test = TestPairs(
+            ev, evenly(table, int(curve["num_pairs"])), seqs, params["evaluation"]["count_failures"]
+        )
+        size = image_size_of(seqs)
+        points = _read_points(points_file)
+
+        def on_validate(step: int, model) -> dict[str, float]:
+            points[step] = test.auc(LightGlueMatcher(model, INITS[init], size))
+            _write_points(points, points_file)
+            return {"test_rpe_auc@20": points[step]}
+
+        lightglue_step(
+            training, OURS, init, init_from, extractor_file, images_file, events_file, student_file,
+            train_pairs, train_sequences, out_matcher, run_id, on_validate,
+        )  # fmt: skip
+        rows = [{"step": s, "matcher": INITS[init], "rpe_auc@20": v} for s, v in sorted(points.items())]
+        rows.append({"step": 0, "matcher": "MNN", "rpe_auc@20": test.auc(ev.matcher)})
+        df = pd.DataFrame(rows).assign(
+            num_pairs=len(test.items),
+            extractor=ev.extractor,
+            student_source=ev.info.student_source,
+            run_id=run_id.read_text().strip(),
+        )[COLUMNS]
+        write_csv(df, out_csv)
+        plot_curve(df, f"{ev.extractor} Ours, {len(test.items)} test pairs", out_png)
+        points_file.unlink(missing_ok=True)
