@@ -226,6 +226,8 @@ def test_lightglue_curve_ends_where_rpe_with_its_matcher_does(setup):
     assert not (root / "curve.pt.curve.json").exists() and not (root / "curve.pt.ckpt").exists()
     run = mlflow.MlflowClient().get_run(out["id"].read_text().strip())
     assert run.data.metrics["test_rpe_auc_at_20"] == pytest.approx(lg["rpe_auc@20"].iloc[-1])
+    mnn = curve.loc[curve["matcher"] == "MNN", "rpe_auc@20"].iloc[0]
+    assert run.data.metrics["test_rpe_auc_at_20_mnn"] == pytest.approx(mnn)
     summary = {k: root / f"curve_rpe.{k}" for k in ("csv", "summary", "id")}
     evaluate_steps.rpe_step(
         params(), "Ours", root / "superpoint.pt", features, root / "student.pt", setup["pairs"],

@@ -6,7 +6,8 @@ One job trains a LightGlue for the main student of ``lightglue.curve.extractor``
 ``curve.num_pairs`` test pairs, evenly spaced. Both sides' features of those pairs are computed once. MNN
 on the same pairs is the reference line. The points measured so far are kept beside the checkpoint
 (``<matcher>.curve.json``), so a resumed job keeps what the interrupted one measured. The training's MLflow
-run (stage "matcher") logs each point as ``test_rpe_auc@20`` at its step.
+run (stage "matcher") logs each point as ``test_rpe_auc@20`` at its step, and MNN's as
+``test_rpe_auc@20_mnn``.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from einexus.steps.lightglue import lightglue_step
 COLUMNS = ["step", "matcher", "rpe_auc@20", "num_pairs", "extractor", "student_source", "run_id"]
 
 
-class TestPairs:
+class CurvePairs:
     """The curve's test pairs with both sides' features, computed once; ``auc(matcher)`` evaluates one."""
 
     def __init__(self, ev: Evaluator, table: pd.DataFrame, seqs: dict, count_failures: bool):
@@ -93,23 +94,24 @@ def lightglue_curve_step(
             stack, params, OURS, extractor_file, test_image_features, student_file, test_pairs,
             test_sequences, infer_dt_ms, None,
         )  # fmt: skip
-        test = TestPairs(
+        test = CurvePairs(
             ev, evenly(table, int(curve["num_pairs"])), seqs, params["evaluation"]["count_failures"]
         )
         size = image_size_of(seqs)
         points = _read_points(points_file)
+        mnn = test.auc(ev.matcher)
 
         def on_validate(step: int, model) -> dict[str, float]:
             points[step] = test.auc(LightGlueMatcher(model, INITS[init], size))
             _write_points(points, points_file)
-            return {"test_rpe_auc@20": points[step]}
+            return {"test_rpe_auc@20": points[step], "test_rpe_auc@20_mnn": mnn}
 
         lightglue_step(
             training, OURS, init, init_from, extractor_file, images_file, events_file, student_file,
             train_pairs, train_sequences, out_matcher, run_id, on_validate,
         )  # fmt: skip
         rows = [{"step": s, "matcher": INITS[init], "rpe_auc@20": v} for s, v in sorted(points.items())]
-        rows.append({"step": 0, "matcher": "MNN", "rpe_auc@20": test.auc(ev.matcher)})
+        rows.append({"step": 0, "matcher": "MNN", "rpe_auc@20": mnn})
         df = pd.DataFrame(rows).assign(
             num_pairs=len(test.items),
             extractor=ev.extractor,
