@@ -8,6 +8,7 @@ reliability filter that the authors describe but never enforced.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,6 +71,11 @@ class SequenceViews:
     def T_0to1(self, i: int, j: int) -> np.ndarray:
         return relative_pose(self.T_w_c[i], self.T_w_c[j])
 
+
+
+def pair_pose(row: Mapping) -> np.ndarray:
+    """The 4x4 ground-truth ``T_0to1`` of one pairs-file row (its ``POSE_COLUMNS``)."""
+    return np.array([row[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
 
 def candidates(views: SequenceViews, max_offset: int, stride: int) -> list[tuple[int, int]]:
     n = len(views.index)

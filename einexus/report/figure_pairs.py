@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from einexus.benchmark import POSE_COLUMNS  # noqa: E402
+from einexus.benchmark import pair_pose  # noqa: E402
 from einexus.data.sequence import Sequence  # noqa: E402
 from einexus.events import voxel_grid  # noqa: E402
 from einexus.geometry import grid_pixels, warp_with_depth  # noqa: E402
@@ -60,7 +60,7 @@ def figure_benchmark_pairs(
             left = event_image(seq, row["event_t"], dt)
             frame = seq.image(int(row["image1_index"]))
             right = np.repeat(frame[..., None] / 255.0, 3, axis=2)
-            T = row[POSE_COLUMNS].to_numpy(dtype=np.float64).reshape(4, 4)
+            T = pair_pose(row)
             warp = warp_with_depth(
                 seq.depth(int(row["view0"])),
                 seq.depth(int(row["view1"])),

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from einexus.benchmark import POSE_COLUMNS, read_pairs
+from einexus.benchmark import POSE_COLUMNS, pair_pose, read_pairs
 from einexus.data.sequence import Sequence, open_sequences
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate import pose, similarity
@@ -369,7 +369,7 @@ def evaluate_rpe(ev: Evaluator, pairs: pd.DataFrame, seqs: dict[str, Sequence]) 
                 f0, n_events = events.get((s, t), lambda seq=seq, t=t: ev.event_side(seq, t))
             else:
                 f0, n_events = ev.image_side(s, int(rec["image0_index"])), None
-            T = np.array([rec[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
+            T = pair_pose(rec)
             metrics = pose.evaluate_pair(
                 f0, f1, seq.K, seq.K, T, ev.matcher, ev.min_matches, num_events=n_events
             )
@@ -450,11 +450,16 @@ def rpe_step(
 # ---------------------------------------------------------------------------------------- similarity
 
 
+def evenly_spaced(total: int, count: int) -> np.ndarray:
+    """``count`` indices spread evenly over ``range(total)`` (all of them if there are fewer)."""
+    if total <= count:
+        return np.arange(total)
+    return np.round(np.linspace(0, total - 1, count)).astype(int)
+
+
 def evenly(table: pd.DataFrame, count: int) -> pd.DataFrame:
     """``count`` rows of ``table`` spread evenly over it (all of them if it has fewer)."""
-    if len(table) <= count:
-        return table
-    return table.iloc[np.round(np.linspace(0, len(table) - 1, count)).astype(int)]
+    return table.iloc[evenly_spaced(len(table), count)]
 
 
 def select_frames(seqs: dict[str, Sequence], num_frames: int, max_dt_s: float) -> list[tuple[str, int]]:
@@ -469,12 +474,9 @@ def select_frames(seqs: dict[str, Sequence], num_frames: int, max_dt_s: float) -
         for name, seq in seqs.items()
         for i in np.flatnonzero(seq.image_t - max_dt_s >= seq.first_event_t)
     ]
-    if num_frames <= 0 or not pool:
+    if num_frames <= 0:
         return []
-    if len(pool) <= num_frames:
-        return pool
-    picks = np.round(np.linspace(0, len(pool) - 1, num_frames)).astype(int)
-    return [pool[k] for k in picks]
+    return [pool[k] for k in evenly_spaced(len(pool), num_frames)]
 
 
 def similarity_frames(params: dict, seqs: dict[str, Sequence]) -> list[tuple[str, int]]:
@@ -568,7 +570,7 @@ def figure_matches_step(
                 f0 = ev.image_side(s, int(rec["image0_index"]))
                 left = np.repeat(seq.image(int(rec["image0_index"]))[..., None] / 255.0, 3, axis=2)
             matches = ev.matcher.match(f0, f1) if len(f0) and len(f1) else np.zeros((0, 2), np.int64)
-            T = np.array([rec[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
+            T = pair_pose(rec)
             gt = ground_truth_matches(
                 f0.pixels, f1.pixels, seq.depth(int(rec["view0"])), seq.depth(int(rec["view1"])), seq.K, T
             )

@@ -17,10 +17,9 @@ import copy
 import json
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from einexus.benchmark import POSE_COLUMNS
+from einexus.benchmark import pair_pose
 from einexus.evaluate import pose
 from einexus.evaluate.summary import summarize
 from einexus.io import atomic_path
@@ -43,7 +42,7 @@ class CurvePairs:
             seq = seqs[rec["sequence"]]
             f0, n_events = ev.event_side(seq, float(rec["event_t"]))
             f1 = ev.image_side(rec["sequence"], int(rec["image1_index"]))
-            T = np.array([rec[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
+            T = pair_pose(rec)
             self.items.append((f0, f1, n_events, T, seq.K))
 
     def auc(self, matcher) -> float:

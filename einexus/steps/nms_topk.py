@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from einexus.benchmark import POSE_COLUMNS
+from einexus.benchmark import pair_pose
 from einexus.data.sequence import EventWindow, Sequence, open_sequences
 from einexus.evaluate import pose, similarity
 from einexus.evaluate.summary import summarize
@@ -121,7 +121,7 @@ def _rpe_rows(
             seq = seqs[rec["sequence"]]
             event_side, events = sweep.events(seq, float(rec["event_t"]))
             image_side = sweep.image(seq, int(rec["image1_index"]))
-            T = np.array([rec[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
+            T = pair_pose(rec)
             for by_setting, matcher in zip(rows, matchers, strict=True):
                 for row, f0, f1 in zip(by_setting, event_side, image_side, strict=True):
                     row.append(

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from einexus.benchmark import POSE_COLUMNS
+from einexus.benchmark import pair_pose
 from einexus.data.sequence import Sequence
 from einexus.errors import EinexusError
 from einexus.features import Features
@@ -103,7 +103,7 @@ def build_pair_set(
         f1 = side1(str(rec["sequence"]), int(rec["image1_index"]))
         k0, d0, v0 = pad_features(f0, k, seq.width, seq.height, rng)
         k1, d1, v1 = pad_features(f1, k, seq.width, seq.height, rng)
-        T = np.array([rec[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
+        T = pair_pose(rec)
         gt = ground_truth_matches(
             np.floor(k0[v0]),
             np.floor(k1[v1]),
