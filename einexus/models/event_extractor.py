@@ -28,7 +28,9 @@ there", so padding adds no fake events), as SuperPoint pads its image; the cell 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -129,6 +131,21 @@ class EventExtractor(nn.Module):
             name=f"event-{teacher.name}",
             stage_channels=tuple(stage_channels),
         )
+
+    def set_score_statistics(self, mean: Sequence[float], std: Sequence[float]) -> None:
+        """Make the detector's logits start with this per-channel mean and standard deviation.
+
+        They are the shift and scale of the head's final BatchNorm (``train.score_prior`` says why).
+        """
+        norm = self.detector_head.block2[-1]
+        if len(mean) != self.score_channels or len(std) != self.score_channels:
+            raise EinexusError(
+                f"{self.name}: score statistics need {self.score_channels} channels, "
+                f"got {len(mean)} and {len(std)}"
+            )
+        with torch.no_grad():
+            norm.bias.copy_(torch.as_tensor(mean, dtype=norm.bias.dtype))
+            norm.weight.copy_(torch.as_tensor(std, dtype=norm.weight.dtype))
 
     def check_events(self, events: Tensor) -> None:
         """One-line EinexusError unless ``events`` is a float ``[B, in_channels, H, W]`` tensor."""

@@ -28,6 +28,7 @@ from einexus.models.event_extractor import EventExtractor
 from einexus.train.checkpointing import resume_or_start, save_checkpoint
 from einexus.train.lfd_data import TeacherCache
 from einexus.train.losses import lfd_loss
+from einexus.train.score_prior import logit_statistics
 from einexus.train.views import warp_mask, warp_tensor
 
 
@@ -190,6 +191,7 @@ def distil(
     with contextlib.ExitStack() as stack:
         sequences = [stack.enter_context(Sequence.open(p)) for p in sequence_paths]
         inputs, masks = view_inputs(cache, sequences, event_input)
+        student.set_score_statistics(*logit_statistics(cache.targets["scores"], masks, student.stride))
         log([(0, {"event_pixel_fraction": float(masks.mean())})])
         return train_student(
             student,
