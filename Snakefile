@@ -33,5 +33,6 @@ rule all:
         "results/figure_matches.png",
         "results/figure_nms_topk.csv",
         "results/figure_lightglue_steps.csv",
+        "results/table_inference_time.csv",
         [f"results/extractors/{e}_homography.csv" for e in EXTRACTORS],
     default_target: True

@@ -185,6 +185,14 @@ evaluation:
     num_pairs: 30
     num_frames: 20
 
+# results/table_inference_time.csv (supplement): Ours per pair, split into data processing, extractor and
+# matcher; each stage is called `warmup` times, then timed `repeats` times on each of `num_pairs` test pairs
+# (the median is reported). The models run on extractors.device.
+inference_time:
+  num_pairs: 10
+  warmup: 3
+  repeats: 10
+
 presets:
   smoke:
     mvsec:
@@ -228,6 +236,7 @@ presets:
       k: 128
       similarity: {num_frames: 4, infer_dt_ms: [200, 400]}
       nms_topk: {nms_radii: [0, 4], top_k: [64, 128], num_pairs: 20, num_frames: 4}   # holds the evaluation setting
+    inference_time: {num_pairs: 2, warmup: 1, repeats: 2}
   quick: {}
   paper:
     mvsec:

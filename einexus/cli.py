@@ -260,6 +260,22 @@ def _cmd_figure_nms_topk(args: argparse.Namespace) -> None:
     )
 
 
+def _cmd_inference_time(args: argparse.Namespace) -> None:
+    from einexus.steps.inference_time import inference_time_step
+
+    inference_time_step(
+        _params(args.params),
+        args.extractor_files,
+        args.students,
+        args.matcher_files,
+        args.pairs,
+        args.sequences,
+        args.out,
+        args.markdown,
+        args.run_id,
+    )
+
+
 def _cmd_table(args: argparse.Namespace) -> None:
     from einexus.steps.tables import table_step
 
@@ -475,6 +491,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--infer-dt-ms", type=int, required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--figure", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("inference-time", _cmd_inference_time, "per-pair latency of Ours: data, extractor, matcher")
+    p.add_argument("--params", required=True)
+    p.add_argument("--extractor-files", type=Path, nargs="+", required=True)
+    p.add_argument("--students", type=Path, nargs="+", required=True, help="one per extractor file")
+    p.add_argument("--matcher-files", type=Path, nargs="+", required=True, help="each student's LightGlue")
+    p.add_argument("--pairs", type=Path, required=True)
+    p.add_argument("--sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--markdown", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
 
     p = add("table", _cmd_table, "one of the paper's tables from evaluation summaries")

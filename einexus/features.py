@@ -190,7 +190,8 @@ def image_tensor(frame: np.ndarray) -> Tensor:
     return torch.from_numpy(frame.astype(np.float32) / 255.0)[None, None]
 
 
-def _run(model: nn.Module, x: Tensor) -> dict[str, Tensor]:
+def model_outputs(model: nn.Module, x: Tensor) -> dict[str, Tensor]:
+    """A model's outputs on ``x``, moved to the model's device, without autograd."""
     device = next(iter(model.parameters()), torch.empty(0)).device
     with torch.inference_mode():
         return model(x.to(device))
@@ -198,7 +199,7 @@ def _run(model: nn.Module, x: Tensor) -> dict[str, Tensor]:
 
 def image_outputs(model: nn.Module, frame: np.ndarray) -> dict[str, Tensor]:
     """An image extractor's outputs on a uint8 frame."""
-    return _run(model, image_tensor(frame))
+    return model_outputs(model, image_tensor(frame))
 
 
 def image_features(model: nn.Module, frame: np.ndarray, cfg: DetectionConfig) -> Features:
@@ -233,7 +234,7 @@ def student_event_outputs(
     tensor = represent(
         representation, events.x, events.y, events.t, events.p, num_bins, height, width, t_range=t_range
     )
-    return _run(model, torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None])
+    return model_outputs(model, torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None])
 
 
 def student_event_features(
@@ -263,4 +264,4 @@ def teacher_event_features(
     if len(events) == 0:
         return Features.empty(int(model.descriptor_dim))
     count = event_count_image(events.x, events.y, events.p, height, width)
-    return masked_features(model, _run(model, torch.from_numpy(count)[None, None]), events, cfg)
+    return masked_features(model, model_outputs(model, torch.from_numpy(count)[None, None]), events, cfg)

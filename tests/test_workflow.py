@@ -134,6 +134,24 @@ def test_tables_name_their_weights_and_come_from_recorded_runs(smoke_run):
         assert {"sift", "orb"} <= set(report["method"].str.lower())
 
 
+def test_inference_time_table_times_every_pipeline_and_labels_the_baselines(smoke_run):
+    table = pd.read_csv(smoke_run / "results/table_inference_time.csv")
+    timed = table[table["method"] == "Ours"]
+    assert sorted(timed["model"]) == sorted(f"{e}+{m}" for e in ("SP", "SiLK", "DISK") for m in ("MNN", "LG"))
+    stages = ["data_processing_ms", "extractor_ms", "matcher_ms"]
+    assert (timed[stages] > 0).all().all()
+    np.testing.assert_allclose(timed["total_ms"], timed[stages].sum(axis=1))
+    assert set(timed["device"]) == {"cpu"} and set(timed["num_pairs"]) == {2}
+    assert timed["weights"].str.contains("student trained:einexus LFD").all()
+    sp_mnn = timed[timed["model"] == "SP+MNN"].iloc[0]
+    assert sp_mnn["data_processing_ms_paper"] == 46.0  # the paper's A800 figure beside ours
+    baselines = table[table["method"] != "Ours"]
+    assert set(baselines["method"]) == {"E2VID+", "HyperE2VID", "FireNet"}
+    assert baselines[stages].isna().all().all() and baselines["weights"].str.startswith("not run:").all()
+    run_id = (smoke_run / "results/table_inference_time.csv.run_id").read_text().strip()
+    assert set(timed["run_id"]) == {run_id}
+
+
 def test_nms_topk_sweep_agrees_with_the_evaluation_at_its_own_setting(smoke_run):
     """The sweep's grid holds the smoke evaluation's own setting (NMS 4, top-128) and, in smoke, all pairs
     and the similarity frames: there it must give exactly the tables' SuperPoint Ours values."""

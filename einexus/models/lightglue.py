@@ -136,19 +136,15 @@ class LightGlueMatcher:
         """``[K, 2]`` int64 indices of matched keypoints (none when either side is empty)."""
         if len(f0) == 0 or len(f1) == 0:
             return np.zeros((0, 2), np.int64)
+        device = next(self.model.parameters()).device
+
+        def side(f) -> dict[str, torch.Tensor]:
+            return {
+                "keypoints": torch.from_numpy(f.keypoints)[None].to(device),
+                "descriptors": torch.from_numpy(f.descriptors)[None].to(device),
+                "image_size": self._size.to(device),
+            }
+
         with torch.inference_mode():
-            out = self.model(
-                {
-                    "image0": {
-                        "keypoints": torch.from_numpy(f0.keypoints)[None],
-                        "descriptors": torch.from_numpy(f0.descriptors)[None],
-                        "image_size": self._size,
-                    },
-                    "image1": {
-                        "keypoints": torch.from_numpy(f1.keypoints)[None],
-                        "descriptors": torch.from_numpy(f1.descriptors)[None],
-                        "image_size": self._size,
-                    },
-                }
-            )
+            out = self.model({"image0": side(f0), "image1": side(f1)})
         return out["matches"][0].cpu().numpy().astype(np.int64).reshape(-1, 2)

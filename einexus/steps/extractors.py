@@ -22,9 +22,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pandas as pd
-import torch
 
 from einexus.data.sequence import Sequence as SequenceFile
+from einexus.device import resolve_device
 from einexus.errors import EinexusError
 from einexus.evaluate.homography import (
     OPENCV_METHODS,
@@ -89,12 +89,6 @@ def sequence_frames(paths: Sequence[Path], images_cfg: Mapping) -> tuple[list[np
     return train, held_out
 
 
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
-
-
 def _official(extractor: str, weights: str | None) -> ImageExtractor:
     """Official weights from ``weights`` (DISK: bundled when ``None``); DataError naming a bad file."""
     if weights is not None and not Path(weights).is_file():
@@ -127,7 +121,7 @@ def image_extractor_step(
     cfg, seed = params["extractors"], int(params["seed"])
     weights = cfg[extractor]["weights"]
     train = weights is None and extractor in TRAINABLE
-    device = _device(cfg["device"])
+    device = resolve_device(cfg["device"])
     images_cfg = cfg["images"]
     eval_cfg = EvalConfig.from_config(cfg["homography_eval"])
 

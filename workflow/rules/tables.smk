@@ -75,3 +75,28 @@ rule figure_temporal:
     shell:
         "einexus figure-temporal --params {params.cfg:q} --summaries {input:q} --out {output.csv}"
         " --figure {output.png} --run-id {output.run_id} &> {log}"
+
+
+rule table_inference_time:
+    input:
+        models=[image_extractor(e) for e in EXTRACTORS],
+        students=[student(e, MAIN_STUDENT) for e in EXTRACTORS],
+        matchers=[matcher(e, f"ours-{MAIN_STUDENT}", "scratch") for e in EXTRACTORS],
+        pairs=MVSEC_PAIRS,
+        sequences=[rectified(s) for s in MVSEC_TEST],
+    output:
+        csv="results/table_inference_time.csv",
+        markdown="results/table_inference_time.md",
+        run_id="results/table_inference_time.csv.run_id",
+    params:
+        cfg=lambda w: params_json("evaluation", "extractors", "inference_time"),
+    log:
+        "logs/tables/table_inference_time.log",
+    benchmark:
+        "logs/bench/table_inference_time.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} inference-time --params {params.cfg:q} --extractor-files {input.models}"
+        " --students {input.students:q} --matcher-files {input.matchers:q} --pairs {input.pairs}"
+        " --sequences {input.sequences} --out {output.csv} --markdown {output.markdown}"
+        " --run-id {output.run_id} &> {log}"

@@ -2,7 +2,8 @@ $schema: "http://json-schema.org/draft-07/schema#"
 description: einexus configuration, after the chosen preset has been merged in
 type: object
 additionalProperties: false
-required: [preset, seed, mlflow, mvsec, download, synthetic, benchmark, extractors, lfd, lightglue, evaluation]
+required: [preset, seed, mlflow, mvsec, download, synthetic, benchmark, extractors, lfd, lightglue, evaluation,
+           inference_time]
 definitions:
   extractor_weights:
     type: object
@@ -334,3 +335,11 @@ properties:
           top_k: {type: array, minItems: 1, uniqueItems: true, items: {type: integer, minimum: 1}}
           num_pairs: {type: integer, minimum: 1}
           num_frames: {type: integer, minimum: 1}
+  inference_time:
+    type: object
+    additionalProperties: false
+    required: [num_pairs, warmup, repeats]
+    properties:
+      num_pairs: {type: integer, minimum: 1}
+      warmup: {type: integer, minimum: 0}
+      repeats: {type: integer, minimum: 1}

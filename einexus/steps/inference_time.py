@@ -1,0 +1,187 @@
+"""Per-pair latency of Ours with each image extractor and matcher, split as the supplement's table splits it.
+
+The three stages of one pair:
+
+* ``data_processing_ms``: the window's events read from the sequence file, their event representation
+  and the event mask (what an event camera pipeline must do before any network runs);
+* ``extractor_ms``: E_E on the event tensor and E_I on the frame, each with detection (border, NMS, top-k)
+  and descriptor sampling;
+* ``matcher_ms``: MNN (dual-softmax check) or LightGlue on the two feature sets.
+
+Each stage is called ``warmup`` times, then timed ``repeats`` times per pair (CUDA synchronised when the
+models run there), and the table reports the median over all pairs and repeats. The models run on
+``extractors.device``; MNN runs where evaluation runs it, on the CPU.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+import torch
+
+from einexus.data.sequence import Sequence, open_sequences
+from einexus.device import device_label, resolve_device
+from einexus.errors import EinexusError
+from einexus.events import event_mask, represent
+from einexus.features import DetectionConfig, Features, extract_features, image_features, model_outputs
+from einexus.provenance import provenance
+from einexus.report.inference_time import STAGES, write_inference_table
+from einexus.steps.evaluate import OURS, JobModels, evenly, image_size_of, read_rpe_pairs
+from einexus.tracking import job_run
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Timing:
+    warmup: int
+    repeats: int
+    device: torch.device
+
+    def __post_init__(self) -> None:
+        if self.warmup < 0 or self.repeats < 1:
+            raise EinexusError(
+                f"inference_time: warmup must be >= 0 and repeats >= 1, got {self.warmup}, {self.repeats}"
+            )
+
+    def measure(self, fn: Callable[[], T]) -> tuple[list[float], T]:
+        """Wall times of ``repeats`` calls after ``warmup`` calls, in ms, and the last result."""
+        for _ in range(self.warmup):
+            fn()
+        times, result = [], None
+        for _ in range(self.repeats):
+            start = time.perf_counter()
+            result = fn()
+            if self.device.type == "cuda":
+                torch.cuda.synchronize(self.device)
+            times.append((time.perf_counter() - start) * 1000.0)
+        assert result is not None
+        return times, result
+
+
+def pair_latency(
+    models: JobModels,
+    seq: Sequence,
+    event_t: float,
+    image_index: int,
+    detection: DetectionConfig,
+    timing: Timing,
+) -> dict[str, list[float]]:
+    """The three stages' times of one pair (``module docstring``), in ms, each ``timing.repeats`` long."""
+    info = models.info
+    assert models.student is not None and info is not None
+    t_range = (event_t - info.dt_ms / 1000.0, event_t)
+    frame = seq.image(image_index)
+    h, w = seq.height, seq.width
+
+    def data() -> tuple[np.ndarray, np.ndarray]:
+        ev = seq.events_between(*t_range)
+        tensor = represent(info.representation, ev.x, ev.y, ev.t, ev.p, info.num_bins, h, w, t_range=t_range)
+        return tensor, event_mask(ev.x, ev.y, h, w, authors_quirk=detection.event_mask_quirk)
+
+    data_ms, (tensor, mask) = timing.measure(data)
+    batch = torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None]
+
+    def extract() -> tuple[Features, Features]:
+        out = model_outputs(models.student, batch)
+        stride = int(models.student.stride)
+        f0 = extract_features(out, stride, detection.k, detection.border, detection.nms_radius, mask=mask)
+        return f0, image_features(models.teacher, frame, detection)
+
+    extractor_ms, (f0, f1) = timing.measure(extract)
+    matcher_ms, _ = timing.measure(lambda: models.matcher.match(f0, f1))
+    return dict(zip(STAGES, (data_ms, extractor_ms, matcher_ms), strict=True))
+
+
+def pipeline_row(
+    models: JobModels, seqs: dict[str, Sequence], pairs: Any, detection: DetectionConfig, timing: Timing
+) -> dict[str, Any]:
+    """One table row: the median of each stage over all pairs and repeats, and what was timed."""
+    times: dict[str, list[float]] = {s: [] for s in STAGES}
+    for rec in pairs.to_dict("records"):
+        one = pair_latency(
+            models, seqs[rec["sequence"]], float(rec["event_t"]), int(rec["image1_index"]), detection, timing
+        )
+        for stage, values in one.items():
+            times[stage].extend(values)
+    assert models.info is not None
+    matcher_source = "" if models.matcher_info is None else models.matcher_info.matcher_source
+    return {
+        "method": OURS,
+        "extractor": models.extractor,
+        "matcher": models.matcher.name,
+        **{stage: statistics.median(values) for stage, values in times.items()},
+        "teacher_source": models.teacher.weights_source,
+        "student_source": models.info.student_source,
+        "matcher_source": matcher_source,
+    }
+
+
+def _to_device(models: JobModels, device: torch.device) -> JobModels:
+    models.teacher.to(device).eval()
+    if models.student is not None:
+        models.student.to(device).eval()
+    if hasattr(models.matcher, "model"):
+        models.matcher.model.to(device)
+    return models
+
+
+def inference_time_step(
+    params: dict,
+    extractor_files: list[Path],
+    student_files: list[Path],
+    matcher_files: list[Path],
+    pairs: Path,
+    sequences: list[Path],
+    out: Path,
+    markdown: Path,
+    run_id: Path,
+) -> None:
+    """Time Ours with MNN and with LightGlue for each (extractor, student, LightGlue) triple."""
+    if not len(extractor_files) == len(student_files) == len(matcher_files) > 0:
+        raise EinexusError(
+            "inference-time: give one student and one LightGlue file per extractor file, got "
+            f"{len(extractor_files)}, {len(student_files)} and {len(matcher_files)}"
+        )
+    evaluation = params["evaluation"]
+    cfg = params["inference_time"]
+    device = resolve_device(params["extractors"]["device"])
+    timing = Timing(int(cfg["warmup"]), int(cfg["repeats"]), device)
+    detection = DetectionConfig.from_params(evaluation)
+    seed = params.get("seed")
+    tags = {"rule": "table_inference_time", **provenance(params, seed)}
+    run_params = {
+        "task": "inference_time",
+        "device": device_label(device),
+        "threads": torch.get_num_threads(),
+        "seed": seed,
+        "evaluation": evaluation,
+        "inference_time": cfg,
+    }
+    rows = []
+    with contextlib.ExitStack() as stack:
+        seqs = open_sequences(stack, sequences)
+        table = evenly(read_rpe_pairs(Path(pairs), seqs), int(cfg["num_pairs"]))
+        size = image_size_of(seqs)
+        with job_run("evaluate", "inference_time", run_params, tags, run_id) as run:
+            for teacher, student, lightglue in zip(
+                extractor_files, student_files, matcher_files, strict=True
+            ):
+                for matcher in (None, lightglue):
+                    models = JobModels.load(evaluation, "rpe", OURS, teacher, student, matcher, size)
+                    row = pipeline_row(_to_device(models, device), seqs, table, detection, timing)
+                    rows.append(row | {"device": device_label(device), "num_pairs": len(table)})
+                    slug = re.sub(r"[^a-z0-9]+", "_", f"{row['extractor']} {row['matcher']}".lower()).strip(
+                        "_"
+                    )
+                    run.log_metrics({f"{slug}_{s}": row[s] for s in STAGES})
+            write_inference_table(rows, out, markdown, run.run_id)
+            run.log_artifact(out)
