@@ -10,6 +10,7 @@ configfile: "config.yaml"
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/data.smk"
+include: "workflow/rules/ec.smk"
 include: "workflow/rules/benchmark.smk"
 include: "workflow/rules/extractors.smk"
 include: "workflow/rules/lfd.smk"

@@ -24,6 +24,51 @@ mvsec:
   # kept before the first frame.
   crop: {}
 
+# The Event Camera Dataset (Mueggler et al., IJRR 2017), EC-RPE's source: a DAVIS240C (240x180) with motion
+# capture, no depth.
+ec:
+  source: synthetic            # synthetic (made by the workflow) | real (downloaded EC sequences)
+  raw_dir: data/raw/ec         # {raw_dir}/{sequence}/ in EC's layout: events.txt, images.txt, images/, ...
+  url: https://rpg.ifi.uzh.ch/datasets/davis   # the host's layout: {url}/{sequence}.zip
+  checksums: data/raw/ec/checksums.lock.json   # sha256 pinned on first download, verified after
+  # The authors' split (ECDataset in their datasets/EC.py): test = DeepEvT's five EC sequences, train = the
+  # rest of their list. Their list also trains on `calibration` (a checkerboard recording); it is left out
+  # here because rectification reads a ground-truth trajectory (groundtruth.txt) for every sequence.
+  train: [boxes_6dof, hdr_boxes, poster_6dof, poster_rotation, poster_translation]
+  test: [boxes_rotation, boxes_translation, shapes_6dof, shapes_rotation, shapes_translation]
+  crop: {}                     # per-sequence crops, as mvsec.crop
+  event_dt_s: 0.04             # the event window on EC (0.4 s on MVSEC)
+  k: 512                       # top-k keypoints on EC (evaluation.k on MVSEC)
+  synthetic:
+    camera:
+      width: 240
+      height: 180
+      # EC's DAVIS240C calibration (boxes_rotation's calib.txt), for 240x180; scaled to width x height.
+      # Radial-tangential k1 k2 p1 p2 k3: rendered through exactly, so events sit on distorted pixels.
+      intrinsics: [199.092366542, 198.82882047, 132.192071378, 110.712660011]
+      distortion: [-0.368436311798, 0.150947243557, -0.000296130534385, -0.000759431726241, 0.0]
+    duration_s: 8.0            # EC's recordings last about 60 s (paper preset)
+    frame_rate: 24.0           # EC's DAVIS240C frames come at about 22-24 Hz
+    pose_rate: 200.0           # EC's motion capture rate
+    motion:                    # peak speeds, picked by the sequence name's suffix (no suffix: 6dof)
+      rotation: {speed: 0.05, rotation_dps: 90.0}
+      translation: {speed: 0.6, rotation_dps: 10.0}
+      6dof: {speed: 0.4, rotation_dps: 60.0}
+    num_boxes: 10
+    exposure: 1.0
+    gamma: 2.2
+    frame_noise: 2.0           # std of 8-bit read noise
+    simulator:
+      contrast_pos: 0.3
+      contrast_neg: 0.3
+      contrast_mismatch: 0.03
+      refractory_s: 0.0005
+      noise_rate_hz: 0.05
+      max_fraction: 0.5
+      step_quantile: 0.995
+      min_step_s: 0.0001
+      max_step_s: 0.005
+
 # Downloads: MVSEC's host publishes no checksums, so the first download pins them (mvsec.checksums).
 download:
   mirror: null                 # a folder holding the files stands in for the network; $EINEXUS_MIRROR wins
@@ -56,6 +101,9 @@ synthetic:
 
 benchmark:
   mvsec:
+    # generated: seeded pairs by overlap and reliability (below) | authors: the authors' published indices
+    # (einexus/reference/authors_pairs; meaningful for real MVSEC only, num_pairs and the filters unused)
+    pairs: generated
     num_pairs: 120             # the paper uses 600
     max_offset: 60             # image view j in [i, i + max_offset)
     candidate_stride: 2        # every n-th event view i is a candidate
@@ -70,6 +118,11 @@ benchmark:
       num_matches: 500
     train_pairs: 2000
     train_overlap_min: 0.3
+  # EC-RPE: no depth, so no overlap score, no overlap filter and no reliability check (see einexus/ec_pairs.py)
+  ec:
+    num_pairs: 198             # as in the paper
+    offset: [10, 60]           # image at frame i + offset, offset in [10, 60) (the authors' generate_EC_val.py)
+    edge_frames: 16            # usable frames dropped at each end (the authors drop 100 of ~1400: paper preset)
   figure_pairs: 4
 
 # Image extractors E_I, the frozen teachers of distillation.
@@ -198,6 +251,10 @@ presets:
     mvsec:
       train: [indoor_flying1]
       test: [indoor_flying4]
+    ec:
+      train: [poster_6dof]
+      test: [shapes_rotation, boxes_translation]
+      synthetic: {camera: {width: 64, height: 48}, duration_s: 3.0, num_boxes: 6}
     synthetic:
       camera: {width: 96, height: 72}
       duration_s: 4.0
@@ -208,6 +265,7 @@ presets:
         candidate_stride: 3
         overlap_stride: 4
         train_pairs: 100
+      ec: {num_pairs: 12, edge_frames: 2}
     extractors:
       images: {photo_max_side: 128, frame_stride: 2, eval_frames_per_sequence: 1}
       training:
@@ -244,12 +302,15 @@ presets:
       test: [indoor_flying4, outdoor_day1]
     synthetic:
       duration_s: 40.0
+    ec:
+      synthetic: {duration_s: 60.0}
     benchmark:
       mvsec:
         num_pairs: 600
         candidate_stride: 1
         overlap_stride: 2
         train_pairs: 20000
+      ec: {edge_frames: 100}
     extractors:
       images: {photo_max_side: 1024, frame_stride: 1}
       training:

@@ -9,15 +9,24 @@ Usage (from the repository root)::
 
     python benchmarks/bench_voxel_grid.py --events 1000000 --bins 16 --height 260 --width 346 --repeats 5
 
-Prints a table (implementation, median ms, ratio vs reference) and exits non-zero if the two
-outputs disagree beyond ``--atol``.
+Prints a table (implementation, median ms, ratio vs reference) with the published peers that are
+installed (tonic, evlib: ``pip install -e .[bench]``) and the floor of copying the input, and exits non-zero
+if ours and the reference disagree beyond ``--atol``. ``--sweep`` adds how both grow with the event count
+(10k to 10M) and the number of bins.
 """
 
 from __future__ import annotations
 
 import os
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+_THREAD_VARIABLES = (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "POLARS_MAX_THREADS",
+)
+for _var in _THREAD_VARIABLES:
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
@@ -57,6 +66,68 @@ def median_ms(fn: Callable[[], np.ndarray], repeats: int) -> tuple[float, np.nda
     return statistics.median(times) * 1e3, out
 
 
+def peer_functions(
+    x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray, bins: int, height: int, width: int
+) -> list[tuple[str, Callable[[], object]]]:
+    """The published peers that are installed (``pip install -e .[bench]``), each on its own input format.
+
+    Both interpolate in time only (tonic) or return sparse contributions (evlib), so they are timed, not
+    compared for equality; converting our arrays to their formats is done once, outside the timing.
+    """
+    peers: list[tuple[str, Callable[[], object]]] = []
+    try:
+        import tonic.functional as tonic_functional
+    except ImportError:
+        print("tonic is not installed: skipped (pip install -e .[bench])")
+    else:
+        events = np.zeros(len(x), dtype=[("x", "<i8"), ("y", "<i8"), ("t", "<f8"), ("p", "<i8")])
+        events["x"], events["y"] = np.clip(np.rint(x), 0, width - 1), np.clip(np.rint(y), 0, height - 1)
+        events["t"], events["p"] = (t - t[0]) * 1e6, p > 0
+        peers.append(
+            ("tonic to_voxel_grid_numpy (t only)",
+             lambda: tonic_functional.to_voxel_grid_numpy(events, (width, height, 2), bins))
+        )  # fmt: skip
+    try:
+        import evlib.representations as evlib_representations
+        import polars as pl
+    except ImportError:
+        print("evlib is not installed: skipped (pip install -e .[bench])")
+    else:
+        frame = pl.DataFrame(
+            {
+                "t": pl.Series(np.rint((t - t[0]) * 1e6).astype(np.int64)).cast(pl.Duration("us")),
+                "x": np.clip(np.rint(x), 0, width - 1).astype(np.int16),
+                "y": np.clip(np.rint(y), 0, height - 1).astype(np.int16),
+                "polarity": p.astype(np.int8),
+            }
+        )
+        peers.append(
+            ("evlib create_voxel_grid",
+             lambda: evlib_representations.create_voxel_grid(frame, height, width, bins, engine="in-memory"))
+        )  # fmt: skip
+    return peers
+
+
+def print_rows(rows: list[tuple[str, float]], baseline_ms: float) -> None:
+    width = max(len(name) for name, _ in rows)
+    print(f"{'implementation':<{width}}  {'median ms':>10}  {'ratio vs ref':>12}")
+    for name, ms in rows:
+        print(f"{name:<{width}}  {ms:>10.1f}  {ms / baseline_ms:>12.3f}")
+
+
+def sweep(args: argparse.Namespace) -> None:
+    """How ours and the reference grow with the event count (at ``--bins``) and with the bins (at 1M)."""
+    print(f"{'events':>10}  {'bins':>4}  {'ours ms':>9}  {'reference ms':>12}  {'ratio':>6}")
+    settings = [(n, args.bins) for n in (10_000, 100_000, 1_000_000, 10_000_000)]
+    settings += [(1_000_000, b) for b in (5, 10, 32) if b != args.bins]
+    for n, bins in settings:
+        x, y, t, p = make_events(n, args.height, args.width, args.seed)
+        shape = (bins, args.height, args.width)
+        ours_ms, _ = median_ms(lambda: voxel_grid(x, y, t, p, *shape), args.repeats)  # noqa: B023
+        ref_ms, _ = median_ms(lambda: reference_voxel_grid(x, y, t, p, *shape), args.repeats)  # noqa: B023
+        print(f"{n:>10}  {bins:>4}  {ours_ms:>9.1f}  {ref_ms:>12.1f}  {ours_ms / ref_ms:>6.3f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--events", type=int, default=1_000_000)
@@ -67,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--atol", type=float, default=1e-4)
     parser.add_argument("--no-normalize", dest="normalize", action="store_false")
+    parser.add_argument("--sweep", action="store_true", help="also time 10k-10M events and other bin counts")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
@@ -78,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ours_ms, ours = median_ms(lambda: voxel_grid(x, y, t, p, *shape, normalize=args.normalize), args.repeats)
     agree = bool(np.allclose(ours, ref, rtol=0, atol=args.atol))
     max_diff = float(np.abs(ours.astype(np.float64) - ref).max())
+    floor_ms, _ = median_ms(lambda: [a.copy() for a in (x, y, t, p)], args.repeats)
 
     print(
         f"voxel grid: {args.events} events -> {args.bins}x{args.height}x{args.width}, "
@@ -86,13 +159,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     rows = [
         ("reference (torch index_put_, 8 corners)", ref_ms),
-        ("einexus.events.voxel_grid (numpy)", ours_ms),
+        ("einexus.events.voxel_grid (numba)", ours_ms),
+        *((name, median_ms(fn, args.repeats)[0]) for name, fn in peer_functions(x, y, t, p, *shape)),
+        ("copy of the input arrays (floor)", floor_ms),
     ]
-    width = max(len(name) for name, _ in rows)
-    print(f"{'implementation':<{width}}  {'median ms':>10}  {'ratio vs ref':>12}")
-    for name, ms in rows:
-        print(f"{name:<{width}}  {ms:>10.1f}  {ms / ref_ms:>12.3f}")
+    print_rows(rows, ref_ms)
     print(f"outputs agree (atol={args.atol:g}): {agree}; max |diff| = {max_diff:.2e}")
+    if args.sweep:
+        sweep(args)
     return 0 if agree else 1
 
 

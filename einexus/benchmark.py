@@ -17,12 +17,24 @@ import pandas as pd
 from tqdm import tqdm
 
 from einexus.data.sequence import Sequence
+from einexus.errors import DataError
 from einexus.evaluate.metrics import estimate_relative_pose, pose_error_deg
 from einexus.geometry import grid_pixels, overlap_score, relative_pose, warp_with_depth
 from einexus.io import atomic_path
 
 MIN_BASELINE_M = 1e-6
 POSE_COLUMNS = [f"T_0to1_{r}{c}" for r in range(4) for c in range(4)]
+PAIR_FILE_COLUMNS = [
+    "sequence",
+    "view0",
+    "view1",
+    "event_t",
+    "image_t",
+    "image0_index",
+    "image1_index",
+    "overlap",
+    *POSE_COLUMNS,
+]
 
 
 @dataclass(frozen=True)
@@ -45,6 +57,7 @@ class PairParams:
     reliability: Reliability = Reliability()
     train_pairs: int = 0
     train_overlap_min: float = 0.3
+    pairs: str = "generated"  # or "authors": the authors' published indices (einexus.authors_pairs)
 
     @classmethod
     def from_config(cls, cfg: dict) -> PairParams:
@@ -56,6 +69,8 @@ class SequenceViews:
     """The depth views of one sequence usable for pairs, depth in memory, poses at depth times."""
 
     def __init__(self, seq: Sequence, event_dt_s: float):
+        if not seq.has_depth:
+            raise DataError(seq.path, "has no depth: MVSEC-RPE pairs need depth for the overlap score")
         self.seq = seq
         inside = (seq.depth_t > seq.pose_t[0]) & (seq.depth_t < seq.pose_t[-1])
         self.index = np.flatnonzero(inside)  # views index depth frames, as the authors' pair files do
@@ -72,10 +87,10 @@ class SequenceViews:
         return relative_pose(self.T_w_c[i], self.T_w_c[j])
 
 
-
 def pair_pose(row: Mapping) -> np.ndarray:
     """The 4x4 ground-truth ``T_0to1`` of one pairs-file row (its ``POSE_COLUMNS``)."""
     return np.array([row[c] for c in POSE_COLUMNS], dtype=np.float64).reshape(4, 4)
+
 
 def candidates(views: SequenceViews, max_offset: int, stride: int) -> list[tuple[int, int]]:
     n = len(views.index)
@@ -120,21 +135,33 @@ def reliability_check(
     return ok and ratio > rel.min_inlier_ratio, err_r, err_t, ratio
 
 
-def _row(views: SequenceViews, i: int, j: int, overlap: float) -> dict:
-    seq = views.seq
-    ii, jj = views.image_index[i], views.image_index[j]
+def pair_row(
+    seq: Sequence, view0: int, view1: int, image0: int, image1: int, overlap: float, T_0to1: np.ndarray
+) -> dict:
+    """One pairs-file row: the event side at frame ``image0``'s time, the image side at frame ``image1``."""
     row = {
         "sequence": seq.name,
-        "view0": int(views.index[i]),
-        "view1": int(views.index[j]),
-        "event_t": float(seq.image_t[ii]),
-        "image_t": float(seq.image_t[jj]),
-        "image0_index": int(ii),
-        "image1_index": int(jj),
+        "view0": int(view0),
+        "view1": int(view1),
+        "event_t": float(seq.image_t[image0]),
+        "image_t": float(seq.image_t[image1]),
+        "image0_index": int(image0),
+        "image1_index": int(image1),
         "overlap": float(overlap),
     }
-    row.update(zip(POSE_COLUMNS, views.T_0to1(i, j).ravel().tolist(), strict=True))
+    row.update(zip(POSE_COLUMNS, np.asarray(T_0to1).ravel().tolist(), strict=True))
     return row
+
+
+def pairs_table(rows: list[dict]) -> pd.DataFrame:
+    """Rows in the pairs file's column order, sorted by sequence and views."""
+    df = pd.DataFrame(rows, columns=PAIR_FILE_COLUMNS)
+    return df.sort_values(["sequence", "view0", "view1"], kind="stable").reset_index(drop=True)
+
+
+def _row(views: SequenceViews, i: int, j: int, overlap: float) -> dict:
+    ii, jj = views.image_index[i], views.image_index[j]
+    return pair_row(views.seq, views.index[i], views.index[j], ii, jj, overlap, views.T_0to1(i, j))
 
 
 def benchmark_pairs(test: list[SequenceViews], params: PairParams, seed: int) -> tuple[pd.DataFrame, dict]:
@@ -162,21 +189,7 @@ def benchmark_pairs(test: list[SequenceViews], params: PairParams, seed: int) ->
             continue
         rows.append(_row(test[s], i, j, o))
         gt_stats.append((err_r, err_t, ratio))
-    df = pd.DataFrame(
-        rows,
-        columns=[
-            "sequence",
-            "view0",
-            "view1",
-            "event_t",
-            "image_t",
-            "image0_index",
-            "image1_index",
-            "overlap",
-            *POSE_COLUMNS,
-        ],
-    )
-    df = df.sort_values(["sequence", "view0", "view1"], kind="stable").reset_index(drop=True)
+    df = pairs_table(rows)
     all_overlaps = np.concatenate(overlaps) if overlaps else np.zeros(0)
     gt = np.array(gt_stats).reshape(-1, 3)
     stats = {

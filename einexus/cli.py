@@ -62,7 +62,33 @@ def _cmd_rectify(args: argparse.Namespace) -> None:
 def _cmd_benchmark(args: argparse.Namespace) -> None:
     from einexus.steps.benchmark import mvsec_benchmark_step
 
-    mvsec_benchmark_step(_params(args.params), args.test, args.train, args.out, args.train_out, args.run_id)
+    mvsec_benchmark_step(
+        _params(args.params), args.test, args.train, args.out, args.train_out, args.run_id, args.raw_gt
+    )
+
+
+def _cmd_synth_ec_sequence(args: argparse.Namespace) -> None:
+    from einexus.steps.ec_data import synthesize_ec_step
+
+    synthesize_ec_step(_params(args.params), args.sequence, args.out_dir, args.run_id)
+
+
+def _cmd_download_ec_sequence(args: argparse.Namespace) -> None:
+    from einexus.steps.download import download_ec_sequence_step
+
+    download_ec_sequence_step(_params(args.params), args.sequence, args.out_dir)
+
+
+def _cmd_rectify_ec(args: argparse.Namespace) -> None:
+    from einexus.steps.ec_data import rectify_ec_step
+
+    rectify_ec_step(_params(args.params), args.sequence, args.folder, args.out, args.run_id)
+
+
+def _cmd_ec_benchmark(args: argparse.Namespace) -> None:
+    from einexus.steps.benchmark import ec_benchmark_step
+
+    ec_benchmark_step(_params(args.params), args.test, args.out, args.run_id)
 
 
 def _cmd_figure_pairs(args: argparse.Namespace) -> None:
@@ -356,6 +382,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--train", type=Path, nargs="+", required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--train-out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+    p.add_argument(
+        "--raw-gt",
+        type=Path,
+        nargs="*",
+        default=[],
+        help="each test sequence's raw _gt.hdf5 (authors' pairs)",
+    )
+
+    p = add("synth-ec-sequence", _cmd_synth_ec_sequence, "render a synthetic sequence in EC's text layout")
+    p.add_argument("--params", required=True)
+    p.add_argument("--sequence", required=True)
+    p.add_argument("--out-dir", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("download-ec-sequence", _cmd_download_ec_sequence, "fetch and unpack one EC sequence, verified")
+    p.add_argument("--params", required=True)
+    p.add_argument("--sequence", required=True)
+    p.add_argument("--out-dir", type=Path, required=True)
+
+    p = add("rectify-ec", _cmd_rectify_ec, "undistort an EC folder into the normalized sequence file")
+    p.add_argument("--params", required=True)
+    p.add_argument("--sequence", required=True)
+    p.add_argument("--folder", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("ec-benchmark", _cmd_ec_benchmark, "generate the EC-RPE pairs")
+    p.add_argument("--params", required=True)
+    p.add_argument("--test", type=Path, nargs="+", required=True)
+    p.add_argument("--out", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
 
     p = add("figure-pairs", _cmd_figure_pairs, "draw benchmark pairs with ground-truth correspondences")

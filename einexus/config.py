@@ -67,6 +67,9 @@ def resolve(config: dict[str, Any], schema_path: str | Path, source: str = "conf
     validate(merged, schema, source)
     if merged["benchmark"]["mvsec"]["overlap_min"] >= merged["benchmark"]["mvsec"]["overlap_max"]:
         raise ConfigError("benchmark.mvsec.overlap_min", "must be below overlap_max", source)
+    offset_min, offset_max = merged["benchmark"]["ec"]["offset"]
+    if offset_min >= offset_max:
+        raise ConfigError("benchmark.ec.offset", f"is [{offset_min}, {offset_max}), an empty range", source)
     return merged
 
 

@@ -1,7 +1,7 @@
 """Event representations: turn a window of events into dense tensors a network can take.
 
-Every function is vectorised numpy: no Python loop over events, so a 1M-event window costs
-tens of milliseconds rather than seconds.
+Every function is vectorised numpy, or (the voxel grid's trilinear scatter) one compiled numba pass: no
+Python loop over events, so a 1M-event window costs milliseconds to tens of milliseconds, not seconds.
 
 Conventions shared by all functions:
 
@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -182,17 +183,12 @@ def voxel_grid(
         if xa.size == 0:
             return grid
 
-    # Scatter in blocks of consecutive events: a block's scratch arrays stay in cache, and for
-    # time-sorted input its corners hit only one or two time slabs of the accumulator. The grid
-    # is padded by one cell on every side (one slab before and after in time), so corners at -1 or
-    # at W/H/num_bins land in padding instead of needing eight bounds masks; it is cropped below.
+    # The grid is padded by one cell on every side (one slab before and after in time), so corners at -1
+    # or at W/H/num_bins land in padding instead of needing eight bounds checks; it is cropped below.
     hp, wp = height + 2, width + 2
     slab = hp * wp
     acc = np.zeros((num_bins + 2) * slab, dtype=np.float64)
-    ws = _Splatter(min(xa.size, _BLOCK), wp, slab, upper=num_bins > 1)
-    for start in range(0, xa.size, _BLOCK):
-        s = slice(start, start + _BLOCK)
-        ws.splat(acc, xa[s], ya[s], tn[s], pa[s])
+    _splat_trilinear(acc, xa, ya, tn, pa.astype(np.float64, copy=False), wp, slab, num_bins > 1)
     grid[...] = acc.reshape(num_bins + 2, hp, wp)[1:-1, 1:-1, 1:-1]
 
     if normalize:
@@ -207,68 +203,43 @@ def _in_range(v: np.ndarray, hi: int) -> np.ndarray | None:
     return (v >= -1) & (v < hi)
 
 
-# Events per block: big enough that per-call overhead is small, small enough that the scratch
-# arrays (84 bytes an event, ~5 MB) stay in cache and a huge window needs no huge temporaries.
-# 2**12 .. 2**18 all measured within noise of each other on 1M events.
-_BLOCK = 1 << 16
+@numba.njit(cache=True, nogil=True)
+def _splat_trilinear(
+    acc: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    tn: np.ndarray,
+    p: np.ndarray,
+    wp: int,
+    slab: int,
+    upper: bool,
+) -> None:  # pragma: no cover - compiled; covered through voxel_grid
+    """Add each event's 8 trilinear corners (``tn`` in bin units) into the padded flat ``acc``, in place.
 
-
-class _Splatter:
-    """Scratch buffers reused by every block of one voxel grid, and the scatter itself.
-
-    Reuse matters: fresh multi-MB temporaries are returned to and refetched from the OS each time
-    (page faults), which costs more than the arithmetic. The scatter is ``np.add.at``, which since
-    numpy 1.25 has a fast path for a 1-D intp index and matching float64 dtypes: on a 346x260 slab
-    it measured ~1.5x faster than ``bincount`` plus adding its slab-sized result, and far faster for
-    small windows (no slab-sized temporary per call). It is exact for repeated indices.
+    One compiled pass over the events: a numpy formulation needs ~15 array passes and eight scattered
+    ``np.add.at`` calls, and was about 4x slower on 1M events (``benchmarks/bench_voxel_grid.py``).
+    Accumulation is float64, so that many small weights on one cell do not lose precision.
     """
-
-    def __init__(self, cap: int, wp: int, slab: int, upper: bool):
-        self.wp, self.slab, self.upper = wp, slab, upper
-        self.fl = np.empty(cap, dtype=np.float32)
-        self.fx = np.empty(cap, dtype=np.float64)
-        self.fy = np.empty(cap, dtype=np.float64)
-        self.lin = np.empty(cap, dtype=np.float64)
-        self.base = np.empty(cap, dtype=np.intp)
-        self.wt = np.empty((2, cap), dtype=np.float64)
-        self.wy = np.empty((2, cap), dtype=np.float64)
-        self.wx = np.empty((2, cap), dtype=np.float64)
-
-    def splat(self, acc: np.ndarray, x: np.ndarray, y: np.ndarray, tn: np.ndarray, p: np.ndarray) -> None:
-        """Add the 8 trilinear corners of these events (``tn`` in bin units) into padded ``acc``."""
-        n = x.size
-        wp, slab = self.wp, self.slab
-        fl, fx, fy, lin, base = self.fl[:n], self.fx[:n], self.fy[:n], self.lin[:n], self.base[:n]
-        w_lo, w_hi = self.wt[0, :n], self.wt[1, :n]
-
-        # Flat index of the padded lower corner (b0+1, y0+1, x0+1), formed in float64 (exact).
-        np.floor(tn, out=w_hi)
-        np.subtract(tn, w_hi, out=w_lo)  # ft in [0, 1), kept in w_lo for a moment
-        np.multiply(w_hi, float(slab), out=lin)
-        np.floor(y, out=fl)
-        np.subtract(y, fl, out=fy)  # exact in float32, then widened
-        np.multiply(fl, float(wp), out=w_hi, dtype=np.float64)
-        np.add(lin, w_hi, out=lin)
-        np.floor(x, out=fl)
-        np.subtract(x, fl, out=fx)
-        np.add(lin, fl, out=lin, dtype=np.float64)
-        np.add(lin, slab + wp + 1, out=base, casting="unsafe")
-
-        # Time weights in float64, so that 1 - ft neither rounds a tiny weight to 0 nor the reverse.
-        np.multiply(w_lo, p, out=w_hi)  # p * ft
-        np.copyto(w_lo, p)
-        np.subtract(w_lo, w_hi, out=w_lo)  # p * (1 - ft)
-        wy_lo, wy_hi = self.wy[0, :n], self.wy[1, :n]
-        wx_lo, wx_hi = self.wx[0, :n], self.wx[1, :n]
-        for t_off, wt in ((0, w_lo), (slab, w_hi)) if self.upper else ((0, w_lo),):
-            np.multiply(wt, fy, out=wy_hi)
-            np.subtract(wt, wy_hi, out=wy_lo)
-            for y_off, wy in ((0, wy_lo), (wp, wy_hi)):
-                np.multiply(wy, fx, out=wx_hi)
-                np.subtract(wy, wx_hi, out=wx_lo)
-                off = t_off + y_off
-                np.add.at(acc[off:], base, wx_lo)
-                np.add.at(acc[off + 1 :], base, wx_hi)
+    for i in range(x.shape[0]):
+        x0 = np.floor(x[i])
+        y0 = np.floor(y[i])
+        t0 = np.floor(tn[i])
+        fx = np.float64(x[i] - x0)  # exact in float32, then widened
+        fy = np.float64(y[i] - y0)
+        ft = tn[i] - t0
+        base = int(t0) * slab + int(y0) * wp + int(x0) + slab + wp + 1
+        w_hi = p[i] * ft
+        for step in range(2 if upper else 1):
+            wt = w_hi if step else p[i] - w_hi  # p * ft, p * (1 - ft)
+            off = base + step * slab
+            wy_hi = wt * fy
+            wy_lo = wt - wy_hi
+            wx_hi = wy_lo * fx
+            acc[off] += wy_lo - wx_hi
+            acc[off + 1] += wx_hi
+            wx_hi = wy_hi * fx
+            acc[off + wp] += wy_hi - wx_hi
+            acc[off + wp + 1] += wx_hi
 
 
 def _normalize_nonzero(grid: np.ndarray) -> None:

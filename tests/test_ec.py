@@ -9,6 +9,7 @@ from conftest import shared_file
 
 from einexus.data.ec import (
     read_calibration,
+    read_event_chunks,
     read_events,
     read_groundtruth,
     read_image_list,
@@ -93,3 +94,19 @@ def test_malformed_files_are_one_line_errors(tmp_path, name, text, message):
     assert "\n" not in str(err.value) and str(err.value).startswith(str(path))
     with pytest.raises(DataError, match="missing"):
         reader(tmp_path / "absent" / name)
+
+
+def test_event_chunks_are_checked_across_their_boundaries(tmp_path):
+    path = tmp_path / "events.txt"
+    path.write_text("0.1 1 2 1\n0.2 1 2 0\n0.3 3 4 1\n0.4 1 1 1\n0.5 0 0 0\n")
+    chunks = list(read_event_chunks(path, W, H, chunk_lines=2))
+    assert [len(c) for c in chunks] == [2, 2, 1]
+    whole = read_events(path, W, H)
+    assert np.concatenate([c.t for c in chunks]).tolist() == whole.t.tolist() == [0.1, 0.2, 0.3, 0.4, 0.5]
+    assert np.concatenate([c.p for c in chunks]).tolist() == [1, -1, 1, 1, -1]
+    path.write_text("0.1 1 2 1\n0.2 1 2 0\n0.15 3 4 1\n0.3 1 1 1\n0.4 1 1 7\n")
+    with pytest.raises(DataError, match="line 3: events are not sorted by time"):
+        list(read_event_chunks(path, W, H, chunk_lines=2))
+    path.write_text("0.1 1 2 1\n0.2 1 2 0\n0.3 3 4 1\n0.4 1 1 1\n0.5 1 1 7\n")
+    with pytest.raises(DataError, match="line 5: polarity is not 0 or 1"):
+        list(read_event_chunks(path, W, H, chunk_lines=2))

@@ -138,9 +138,9 @@ def test_voxel_grid_matches_reference_on_random_events(num_bins, normalize):
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-5)
 
 
-def test_voxel_grid_matches_reference_when_dense_and_over_several_blocks():
-    # many events per cell (repeated indices in one scatter) and more events than one block
-    n = 2 * ev._BLOCK + 123
+def test_voxel_grid_matches_reference_when_dense():
+    # many events per cell: repeated indices accumulate exactly
+    n = 150_000
     x, y, t, p = _random_events(n, 10, 12, seed=7, margin=0.7)
     for normalize in (False, True):
         ours = ev.voxel_grid(x, y, t, p, 4, 10, 12, normalize=normalize)

@@ -108,3 +108,31 @@ def save_tiny_models(root: Path, num_bins: int) -> StudentInfo:
     )
     save_student(student, info, root / "student.pt")
     return info
+
+
+def write_mvsec_like(rectified: Path, raw_gt: Path, name: str, num_raw: int, first_kept: int) -> None:
+    """A long, cheap MVSEC-like recording: a raw ``_gt.hdf5`` with ``num_raw`` depth timestamps at 20 Hz and
+    poses from 1.5 frames after the first to 1.5 before the last (so raw depth frames 2 .. num_raw - 3 lie
+    inside the pose range), and its rectified sequence holding 8x6 depth frames ``first_kept ..`` only, with
+    a frame 10 ms after each and a camera sliding along x and turning about y."""
+    from einexus.data import mvsec
+
+    t0 = 1.5e9
+    depth_t = t0 + np.arange(num_raw) / 20.0
+    pose_t = np.arange(depth_t[0] + 0.075, depth_t[-1] - 0.07, 0.05)
+    angle = 0.002 * (pose_t - t0)
+    T_w_c = np.tile(np.eye(4), (len(pose_t), 1, 1))
+    T_w_c[:, 0, 0] = T_w_c[:, 2, 2] = np.cos(angle)
+    T_w_c[:, 0, 2], T_w_c[:, 2, 0] = np.sin(angle), -np.sin(angle)
+    T_w_c[:, 0, 3] = 0.01 * (pose_t - t0)
+    with h5py.File(raw_gt, "w") as f:
+        f.create_dataset(mvsec.DEPTH_TS, data=depth_t)
+        f.create_dataset(mvsec.POSE_TS, data=pose_t)
+        f.create_dataset(mvsec.POSE, data=T_w_c)
+    kept = depth_t[first_kept:]
+    small_K = np.array([[6.0, 0.0, 3.5], [0.0, 6.0, 2.5], [0.0, 0.0, 1.0]])
+    with h5py.File(rectified, "w") as f:
+        w = SequenceWriter(f, small_K, 8, 6, {"dataset": "mvsec", "sequence": name, "source": "test"})
+        w.append_events(np.zeros(1, np.float32), np.zeros(1, np.float32), kept[:1], np.ones(1, np.int8))
+        n = len(kept)
+        w.finish(np.zeros((n, 6, 8), np.uint8), kept + 0.01, np.full((n, 6, 8), 4.0), kept, T_w_c, pose_t)

@@ -1,4 +1,5 @@
-"""Camera models: the raw DAVIS camera (equidistant fisheye, as in MVSEC) and its rectified pinhole."""
+"""Camera models: the raw DAVIS cameras (equidistant fisheye as in MVSEC, radial-tangential as in EC) and the
+rectified pinhole."""
 
 from __future__ import annotations
 
@@ -6,6 +7,12 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+
+def pixel_grid(width: int, height: int) -> np.ndarray:
+    """Pixel centres (integer coordinates) of every pixel, row-major, as an (H*W, 2) float64 array."""
+    xs, ys = np.meshgrid(np.arange(width), np.arange(height))
+    return np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -18,9 +25,8 @@ class FisheyeCamera:
     height: int
 
     def pixel_grid(self) -> np.ndarray:
-        """Pixel centres (integer coordinates) of every pixel, row-major, as an (H*W, 2) float64 array."""
-        xs, ys = np.meshgrid(np.arange(self.width), np.arange(self.height))
-        return np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
+        """This camera's pixel centres (see ``pixel_grid``)."""
+        return pixel_grid(self.width, self.height)
 
     def undistort_to_normalized(self, pixels: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
         """Raw pixels -> normalised image coordinates (x/z, y/z), optionally rotated by R (rectification)."""
@@ -32,6 +38,28 @@ class FisheyeCamera:
     def rays(self) -> np.ndarray:
         """Unit-z ray directions (x/z, y/z, 1) in the camera frame for every raw pixel centre, (H*W, 3)."""
         xy = self.undistort_to_normalized(self.pixel_grid())
+        return np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+
+
+@dataclass(frozen=True)
+class RadialTangentialCamera:
+    """A camera with OpenCV's radial-tangential distortion ``k1 k2 p1 p2 k3`` (EC's DAVIS240C model)."""
+
+    K: np.ndarray
+    distortion: np.ndarray  # (5,)
+    width: int
+    height: int
+
+    def rays(self) -> np.ndarray:
+        """Unit-z ray directions of every raw pixel centre, row-major, (H*W, 3).
+
+        The distortion is inverted to machine precision (``cv2.undistortPointsIter``), so that distorting the
+        rays again (``cv2.initUndistortRectifyMap``, ``cv2.projectPoints``) lands on the pixel centres;
+        ``cv2.undistortPoints``' five default iterations miss by up to 0.03 px at DAVIS240C's corners.
+        """
+        pixels = pixel_grid(self.width, self.height)[:, None, :]
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+        xy = cv2.undistortPointsIter(pixels, self.K, self.distortion, None, None, criteria)[:, 0, :]
         return np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
 
 

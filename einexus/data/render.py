@@ -1,19 +1,25 @@
-"""Exact per-pixel ray casting of a scene through the raw fisheye camera and the rectified pinhole."""
+"""Exact per-pixel ray casting of a scene through the raw (distorted) camera and the rectified pinhole."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from einexus.data.camera import FisheyeCamera, PinholeCamera
+from einexus.data.camera import FisheyeCamera, PinholeCamera, RadialTangentialCamera
 from einexus.data.scene import Scene, trace_rays
 from einexus.data.trajectory import Flight
 
 
 class Renderer:
-    """Renders linear irradiance on the raw (distorted) pixel grid and z-depth on the rectified grid."""
+    """Renders linear irradiance on the raw (distorted) pixel grid and z-depth on the rectified grid (when a
+    rectified camera is given: EC recordings have no depth)."""
 
     def __init__(
-        self, scene: Scene, raw: FisheyeCamera, rect: PinholeCamera, R_rect: np.ndarray, flight: Flight
+        self,
+        scene: Scene,
+        raw: FisheyeCamera | RadialTangentialCamera,
+        rect: PinholeCamera | None,
+        R_rect: np.ndarray | None,
+        flight: Flight,
     ):
         self.scene = scene
         self.flight = flight
@@ -21,7 +27,7 @@ class Renderer:
         self.rect = rect
         self._raw_rays = raw.rays()
         # a rectified ray d_rect (unit z) seen in the raw frame is R^T d_rect; its ray parameter is z_rect
-        self._rect_rays = rect.rays() @ R_rect
+        self._rect_rays = None if rect is None else rect.rays() @ R_rect
 
     def _trace(self, t: float, rays: np.ndarray, with_texture: bool) -> tuple[np.ndarray, np.ndarray]:
         T = self.flight.pose(np.array([t]))[0]
@@ -33,6 +39,8 @@ class Renderer:
 
     def depth(self, t: float) -> np.ndarray:
         """Metric z-depth in the rectified camera at time ``t``, (H, W) float32; NaN where nothing is hit."""
+        if self._rect_rays is None:
+            raise ValueError("this renderer has no rectified camera to render depth for")
         depth = self._trace(t, self._rect_rays, False)[0]
         depth = depth.astype(np.float32).reshape(self.rect.height, self.rect.width)
         depth[~np.isfinite(depth)] = np.nan

@@ -3,7 +3,8 @@
 Layout: ``events/{x,y}`` float32 rectified coordinates, ``events/t`` float64 s, ``events/p`` int8 ±1,
 ``events/ms_to_idx`` (first event index at or after each millisecond since ``events.attrs['t0']``),
 ``images/{data,t}``, ``depth/{data,t}``, ``poses/{T_w_c,t}``; attributes K, width, height, dataset, sequence,
-source and provenance.
+source and provenance. The depth group is optional: EC recordings have poses but no depth, and a stage that
+needs depth gets a one-line DataError from ``Sequence.depth`` (or its own check) instead of empty results.
 """
 
 from __future__ import annotations
@@ -67,20 +68,22 @@ class SequenceWriter:
         self,
         images: np.ndarray,
         image_t: np.ndarray,
-        depth: np.ndarray,
-        depth_t: np.ndarray,
+        depth: np.ndarray | None,
+        depth_t: np.ndarray | None,
         T_w_c: np.ndarray,
         pose_t: np.ndarray,
     ) -> None:
-        """Write frames, depth and poses, and index the events by millisecond."""
+        """Write frames, depth (``None``: the recording has none) and poses, and index the events by
+        millisecond."""
         t = self.h5["events/t"][:]
         t0 = float(t[0]) if len(t) else float(image_t[0])
         self.h5["events"].attrs["t0"] = t0
         self.h5["events"].create_dataset("ms_to_idx", data=ms_to_idx(t, t0))
         self.h5.create_dataset("images/data", data=images, chunks=(1, *images.shape[1:]))
         self.h5.create_dataset("images/t", data=image_t)
-        self.h5.create_dataset("depth/data", data=depth.astype(np.float32), chunks=(1, *depth.shape[1:]))
-        self.h5.create_dataset("depth/t", data=depth_t)
+        if depth is not None:
+            self.h5.create_dataset("depth/data", data=depth.astype(np.float32), chunks=(1, *depth.shape[1:]))
+            self.h5.create_dataset("depth/t", data=depth_t)
         self.h5.create_dataset("poses/T_w_c", data=T_w_c)
         self.h5.create_dataset("poses/t", data=pose_t)
 
@@ -98,6 +101,7 @@ class Sequence:
     depth_t: np.ndarray
     pose_t: np.ndarray
     T_w_c: np.ndarray
+    has_depth: bool
     _h5: h5py.File = field(repr=False)
 
     @classmethod
@@ -112,9 +116,13 @@ class Sequence:
             require(f, "events/ms_to_idx", ndim=1, kind="iu")
             width, height = int(f.attrs["width"]), int(f.attrs["height"])
             require(f, "images/data", ndim=3, kind="u", trailing=(height, width))
-            require(f, "depth/data", ndim=3, kind="f", trailing=(height, width))
+            has_depth = "depth" in f
+            if has_depth:
+                require(f, "depth/data", ndim=3, kind="f", trailing=(height, width))
             require(f, "poses/T_w_c", ndim=3, kind="f", trailing=(4, 4))
-            times = {k: read(require(f, f"{k}/t", ndim=1, kind="f")) for k in ("images", "depth", "poses")}
+            groups = ("images", "depth", "poses") if has_depth else ("images", "poses")
+            times = {k: read(require(f, f"{k}/t", ndim=1, kind="f")) for k in groups}
+            times.setdefault("depth", np.zeros(0))
             for k, values in times.items():
                 check_sorted(values, str(path), f"{k}/t", strict=k == "poses")
             poses = read(f["poses/T_w_c"])
@@ -133,6 +141,7 @@ class Sequence:
                 depth_t=times["depth"],
                 pose_t=times["poses"],
                 T_w_c=poses,
+                has_depth=has_depth,
                 _h5=f,
             )
         except Exception:
@@ -175,6 +184,8 @@ class Sequence:
         return read(self._h5["images/data"], index)
 
     def depth(self, index: int) -> np.ndarray:
+        if not self.has_depth:
+            raise DataError(self.path, "holds no depth (EC recordings have none), but this step needs depth")
         d = read(self._h5["depth/data"], index).astype(np.float32)
         d[~(d > 0)] = np.nan  # negative or zero depth is unknown, not a surface at the camera
         return d

@@ -15,7 +15,7 @@ from einexus.data import mvsec
 from einexus.data.camera import FisheyeCamera, PinholeCamera
 from einexus.data.render import Renderer, to_frame
 from einexus.data.scene import random_scene
-from einexus.data.simulator import SimulatorParams, simulate_events
+from einexus.data.simulator import EventBatch, SimulationStats, SimulatorParams, simulate_events
 from einexus.data.trajectory import random_flight
 from einexus.io import atomic_path
 
@@ -111,11 +111,16 @@ def synthesize_sequence(spec: SequenceSpec, calib: mvsec.Calibration, data_path:
         f.create_dataset(mvsec.DEPTH_TS, data=frame_t + MVSEC_EPOCH)
         f.create_dataset(mvsec.POSE, data=flight.pose(pose_t))
         f.create_dataset(mvsec.POSE_TS, data=pose_t + MVSEC_EPOCH)
+    return recording_figures(events, stats, frame_t)
+
+
+def recording_figures(events: EventBatch, stats: SimulationStats, frame_t: np.ndarray) -> dict:
+    """What a synthetic recording holds and what simulating it cost, for logging."""
     duration = float(frame_t[-1]) if len(frame_t) > 1 else 1.0
     return {
         "num_events": len(events),
         "events_per_second": len(events) / duration,
-        "num_frames": len(frames),
+        "num_frames": len(frame_t),
         "num_renders": stats.num_renders,
         "rejected_steps": stats.num_rejected_steps,
         "max_step_fraction": stats.max_step_fraction_seen,

@@ -1,4 +1,5 @@
-"""Benchmark stage: the MVSEC-RPE pairs file and the training pair list."""
+"""Benchmark stage: the MVSEC-RPE pairs file (generated, or the authors'), the training pair list, and the
+EC-RPE pairs file."""
 
 from __future__ import annotations
 
@@ -7,16 +8,35 @@ from pathlib import Path
 
 import numpy as np
 
+from einexus.authors_pairs import SOURCE, authors_pairs
 from einexus.benchmark import PairParams, SequenceViews, benchmark_pairs, training_pairs, write_pairs
 from einexus.data.sequence import Sequence
+from einexus.ec_pairs import ECPairParams, ec_pairs
+from einexus.errors import EinexusError
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 
 
+def _raw_gt_of(seqs: list[Sequence], raw_gt: list[Path]) -> list[tuple[Sequence, Path]]:
+    """Each test sequence with its raw ``{sequence}_gt.hdf5``, which the authors' indices count in."""
+    by_name = {Path(p).name.removesuffix("_gt.hdf5"): Path(p) for p in raw_gt}
+    missing = [s.name for s in seqs if s.name not in by_name]
+    if missing:
+        raise EinexusError(f"benchmark.mvsec.pairs: authors needs the raw {missing[0]}_gt.hdf5 (--raw-gt)")
+    return [(s, by_name[s.name]) for s in seqs]
+
+
 def mvsec_benchmark_step(
-    params: dict, test: list[Path], train: list[Path], out: Path, train_out: Path, run_id: Path
+    params: dict,
+    test: list[Path],
+    train: list[Path],
+    out: Path,
+    train_out: Path,
+    run_id: Path,
+    raw_gt: list[Path] | None = None,
 ) -> None:
-    """Generate the seeded MVSEC-RPE pairs and the training pairs, and log their statistics."""
+    """The MVSEC-RPE pairs (seeded and generated, or the authors' from ``raw_gt``) and the training pairs,
+    with their statistics logged."""
     pair_params = PairParams.from_config(params["benchmark"]["mvsec"])
     seed = params["seed"]
     prov = provenance(params, seed)
@@ -30,12 +50,33 @@ def mvsec_benchmark_step(
                 SequenceViews(stack.enter_context(Sequence.open(p)), pair_params.event_dt_s) for p in paths
             ]
 
-        pairs, stats = benchmark_pairs(views(test), pair_params, seed)
-        train_df = training_pairs(views(train), pair_params, seed)
         header = {"rule": "mvsec_benchmark", **prov}  # no run id here: the file must be reproducible
+        if pair_params.pairs == "authors":
+            seqs = [stack.enter_context(Sequence.open(p)) for p in test]
+            pairs, stats = authors_pairs(_raw_gt_of(seqs, raw_gt or []), pair_params)
+            header["pairs"] = f"the authors' indices ({SOURCE})"
+        else:
+            pairs, stats = benchmark_pairs(views(test), pair_params, seed)
+        train_df = training_pairs(views(train), pair_params, seed)
         write_pairs(pairs, out, header)
         write_pairs(train_df, train_out, header)
         stats["num_train_pairs"] = len(train_df)
         run.log_metrics(stats)
         run.log_series("pair_overlap_sorted", np.sort(pairs["overlap"].to_numpy()))
+        run.log_artifact(out)
+
+
+def ec_benchmark_step(params: dict, test: list[Path], out: Path, run_id: Path) -> None:
+    """The seeded EC-RPE pairs, and their statistics logged."""
+    pair_params = ECPairParams.from_config(params["benchmark"]["ec"], params["ec"]["event_dt_s"])
+    seed = params["seed"]
+    prov = provenance(params, seed)
+    with (
+        job_run("benchmark", "ec_rpe", params, {"rule": "ec_benchmark", **prov}, run_id) as run,
+        contextlib.ExitStack() as stack,
+    ):
+        seqs = [stack.enter_context(Sequence.open(p)) for p in test]
+        pairs, stats = ec_pairs(seqs, pair_params, seed)
+        write_pairs(pairs, out, {"rule": "ec_benchmark", **prov})
+        run.log_metrics(stats)
         run.log_artifact(out)

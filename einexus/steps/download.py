@@ -1,24 +1,26 @@
-"""Download stage: real MVSEC files into ``mvsec.raw_dir``, in the layout the synthetic source writes too.
+"""Download stage: real MVSEC files into ``mvsec.raw_dir`` and EC folders into ``ec.raw_dir``, in the layouts
+the synthetic sources write too.
 
-The rectification rule reads the same paths whichever source made them, so switching
-``mvsec.source`` from ``synthetic`` to ``real`` swaps only who writes ``data/raw/mvsec``.
+The rectification rules read the same paths whichever source made them, so switching ``mvsec.source`` (or
+``ec.source``) from ``synthetic`` to ``real`` swaps only who writes ``data/raw/mvsec`` (``data/raw/ec``).
 """
 
 from __future__ import annotations
 
 import zipfile
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from einexus.data.download import fetch
+from einexus.data.ec import TEXT_FILES
 from einexus.data.mvsec import CalibrationFiles
-from einexus.data.sources import mvsec_calibration, mvsec_recording
+from einexus.data.sources import ec_sequence, mvsec_calibration, mvsec_recording
 from einexus.errors import DataError
 from einexus.io import atomic_path
 
 
-def _download_options(params: dict) -> dict:
+def _download_options(params: dict, dataset: str = "mvsec") -> dict:
     cfg = params["download"]
-    return {"mirror": cfg["mirror"], "retries": cfg["retries"], "lock": params["mvsec"]["checksums"]}
+    return {"mirror": cfg["mirror"], "retries": cfg["retries"], "lock": params[dataset]["checksums"]}
 
 
 def download_mvsec_recording_step(params: dict, sequence: str, kind: str, out: Path) -> None:
@@ -41,6 +43,44 @@ def download_mvsec_calibration_step(params: dict, scene: str, out_dir: Path) -> 
                 if target.name not in by_name:
                     raise DataError(archive, f"the archive has no {target.name}")
                 with zf.open(by_name[target.name]) as source, atomic_path(target) as tmp:
+                    tmp.write_bytes(source.read())
+    except zipfile.BadZipFile as error:
+        raise DataError(archive, f"not a readable zip archive ({error})") from None
+
+
+def _ec_member(name: str) -> str | None:
+    """Where an archive member goes in the sequence folder (None: not needed). A single top folder, as in
+    ``boxes_rotation/events.txt``, is dropped; nothing can land outside the folder."""
+    parts = PurePosixPath(name).parts
+    for rel in (parts, parts[1:]):
+        if len(rel) == 1 and rel[0] in TEXT_FILES:
+            return rel[0]
+        if len(rel) == 2 and rel[0] == "images" and rel[1].endswith(".png"):
+            return "/".join(rel)
+    return None
+
+
+def download_ec_sequence_step(params: dict, sequence: str, out_dir: Path) -> None:
+    """``{sequence}.zip`` from the EC host (or the mirror); its text files and frames go into ``out_dir``."""
+    out_dir = Path(out_dir)
+    archive = fetch(
+        ec_sequence(params["ec"]["url"], sequence),
+        out_dir.parent / f"{sequence}.zip",
+        **_download_options(params, "ec"),
+    )
+    try:
+        with zipfile.ZipFile(archive) as zf:
+            wanted = {}
+            for info in zf.infolist():
+                target = None if info.is_dir() else _ec_member(info.filename)
+                if target is not None:
+                    wanted[target] = info
+            for name in TEXT_FILES:
+                if name not in wanted:
+                    raise DataError(archive, f"the archive has no {name}")
+            # frames first, the text files last: a listed frame is always there
+            for target in sorted(wanted, key=lambda name: name in TEXT_FILES):
+                with zf.open(wanted[target]) as source, atomic_path(out_dir / target) as tmp:
                     tmp.write_bytes(source.read())
     except zipfile.BadZipFile as error:
         raise DataError(archive, f"not a readable zip archive ({error})") from None

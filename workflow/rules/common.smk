@@ -7,6 +7,7 @@ from pathlib import Path
 
 from einexus import __version__
 from einexus.config import resolve
+from einexus.data.ec import TEXT_FILES as EC_TEXT_FILES
 from einexus.data.mvsec import scene_of
 from einexus.errors import ConfigError
 from einexus.models.registry import EXTRACTORS
@@ -28,11 +29,15 @@ MVSEC_TEST = CFG["mvsec"]["test"]
 MVSEC_PAIRS = "data/benchmarks/mvsec_rpe.csv"
 MVSEC_TRAIN_PAIRS = "data/benchmarks/mvsec_train_pairs.csv"
 IMAGE_FEATURES = "data/features/mvsec/{extractor}_images.h5"
+EC_RAW = CFG["ec"]["raw_dir"]
+EC_TEST = CFG["ec"]["test"]
+EC_PAIRS = "data/benchmarks/ec_rpe.csv"
 
 
 wildcard_constraints:
     scene=r"[a-z_]+",
     sequence=r"[a-z_]+[0-9]+",
+    ec_sequence=r"[a-z][a-z0-9_]*",  # EC names carry no number: shapes_rotation
     extractor="|".join(EXTRACTORS),
     representation=r"voxel|stack|time_surface",
     dt_ms=r"[0-9]+",
@@ -55,11 +60,38 @@ def rectified(sequence):
     return f"data/rectified/mvsec/{sequence}.h5"
 
 
+def ec_raw(sequence):
+    """An EC sequence's folder, whether downloaded or synthesized."""
+    return f"{EC_RAW}/{sequence}"
+
+
+def ec_text_files(folder):
+    """The text files of an EC folder, named as rule inputs or outputs (its frames are not declared)."""
+    return {Path(name).stem: f"{folder}/{name}" for name in EC_TEXT_FILES}
+
+
+def ec_rectified(sequence):
+    return f"data/rectified/ec/{sequence}.h5"
+
+
 def params_json(*sections):
     """The config slice a job uses, with the package version so that a new release reruns it."""
     return json.dumps(
         {"einexus_version": __version__, "seed": CFG["seed"], **{s: CFG[s] for s in sections}}, sort_keys=True
     )
+
+
+def params_json_of(*paths):
+    """Like params_json, with only the dotted config paths named ("ec.synthetic"), so that a change to an
+    unrelated key of the same section reruns nothing."""
+    out = {"einexus_version": __version__, "seed": CFG["seed"]}
+    for path in paths:
+        *parents, leaf = path.split(".")
+        src, dst = CFG, out
+        for key in parents:
+            src, dst = src[key], dst.setdefault(key, {})
+        dst[leaf] = src[leaf]
+    return json.dumps(out, sort_keys=True)
 
 
 def official_weights(extractor):

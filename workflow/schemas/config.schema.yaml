@@ -58,6 +58,31 @@ definitions:
     type: array
     minItems: 1
     items: {type: string, pattern: "^(indoor_flying|outdoor_day|outdoor_night)[0-9]+$"}
+  simulator:
+    type: object
+    additionalProperties: false
+    properties:
+      contrast_pos: {type: number, minimum: 0.01, maximum: 2}
+      contrast_neg: {type: number, minimum: 0.01, maximum: 2}
+      contrast_mismatch: {type: number, minimum: 0, maximum: 0.5}
+      refractory_s: {type: number, minimum: 0, maximum: 0.1}
+      noise_rate_hz: {type: number, minimum: 0, maximum: 100}
+      max_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
+      step_quantile: {type: number, minimum: 0.5, maximum: 1}
+      min_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1}
+      max_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1}
+  ec_sequence_list:
+    type: array
+    minItems: 1
+    uniqueItems: true
+    items: {type: string, pattern: "^[a-z][a-z0-9_]*$"}
+  motion:
+    type: object
+    additionalProperties: false
+    required: [speed, rotation_dps]
+    properties:
+      speed: {type: number, minimum: 0, maximum: 10}
+      rotation_dps: {type: number, minimum: 0, maximum: 720}
   crop:
     type: object
     additionalProperties: false
@@ -94,6 +119,53 @@ properties:
       crop:
         type: object
         additionalProperties: {$ref: "#/definitions/crop"}
+  ec:
+    type: object
+    additionalProperties: false
+    required: [source, raw_dir, url, checksums, train, test, crop, event_dt_s, k, synthetic]
+    properties:
+      source: {type: string, enum: [synthetic, real]}
+      raw_dir: {type: string}
+      url: {type: string, pattern: "^(https?|file)://"}
+      checksums: {type: string, minLength: 1}
+      train: {$ref: "#/definitions/ec_sequence_list"}
+      test: {$ref: "#/definitions/ec_sequence_list"}
+      crop:
+        type: object
+        additionalProperties: {$ref: "#/definitions/crop"}
+      event_dt_s: {type: number, exclusiveMinimum: 0, maximum: 10}
+      k: {type: integer, minimum: 1}
+      synthetic:
+        type: object
+        additionalProperties: false
+        required: [camera, duration_s, frame_rate, pose_rate, motion, num_boxes, exposure, gamma, frame_noise,
+                   simulator]
+        properties:
+          camera:
+            type: object
+            additionalProperties: false
+            required: [width, height, intrinsics, distortion]
+            properties:
+              width: {type: integer, minimum: 32, maximum: 4096}
+              height: {type: integer, minimum: 24, maximum: 4096}
+              intrinsics: {type: array, minItems: 4, maxItems: 4, items: {type: number, exclusiveMinimum: 0}}
+              distortion: {type: array, minItems: 5, maxItems: 5, items: {type: number, minimum: -5, maximum: 5}}
+          duration_s: {type: number, minimum: 1.0, maximum: 600}
+          frame_rate: {type: number, minimum: 1, maximum: 1000}
+          pose_rate: {type: number, minimum: 1, maximum: 10000}
+          motion:
+            type: object
+            additionalProperties: false
+            required: [rotation, translation, 6dof]
+            properties:
+              rotation: {$ref: "#/definitions/motion"}
+              translation: {$ref: "#/definitions/motion"}
+              6dof: {$ref: "#/definitions/motion"}
+          num_boxes: {type: integer, minimum: 0, maximum: 64}
+          exposure: {type: number, exclusiveMinimum: 0}
+          gamma: {type: number, minimum: 0.5, maximum: 4}
+          frame_noise: {type: number, minimum: 0}
+          simulator: {$ref: "#/definitions/simulator"}
   download:
     type: object
     additionalProperties: false
@@ -128,31 +200,20 @@ properties:
       exposure: {type: number, exclusiveMinimum: 0}
       gamma: {type: number, minimum: 0.5, maximum: 4}
       frame_noise: {type: number, minimum: 0}
-      simulator:
-        type: object
-        additionalProperties: false
-        properties:
-          contrast_pos: {type: number, minimum: 0.01, maximum: 2}
-          contrast_neg: {type: number, minimum: 0.01, maximum: 2}
-          contrast_mismatch: {type: number, minimum: 0, maximum: 0.5}
-          refractory_s: {type: number, minimum: 0, maximum: 0.1}
-          noise_rate_hz: {type: number, minimum: 0, maximum: 100}
-          max_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
-          step_quantile: {type: number, minimum: 0.5, maximum: 1}
-          min_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1}
-          max_step_s: {type: number, exclusiveMinimum: 0, maximum: 0.1}
+      simulator: {$ref: "#/definitions/simulator"}
   benchmark:
     type: object
     additionalProperties: false
-    required: [mvsec, figure_pairs]
+    required: [mvsec, ec, figure_pairs]
     properties:
       figure_pairs: {type: integer, minimum: 1, maximum: 16}
       mvsec:
         type: object
         additionalProperties: false
-        required: [num_pairs, max_offset, candidate_stride, overlap_min, overlap_max, overlap_stride, event_dt_s,
-                   reliability, train_pairs, train_overlap_min]
+        required: [pairs, num_pairs, max_offset, candidate_stride, overlap_min, overlap_max, overlap_stride,
+                   event_dt_s, reliability, train_pairs, train_overlap_min]
         properties:
+          pairs: {type: string, enum: [generated, authors]}
           num_pairs: {type: integer, minimum: 1}
           max_offset: {type: integer, minimum: 2}
           candidate_stride: {type: integer, minimum: 1}
@@ -171,6 +232,14 @@ properties:
               num_matches: {type: integer, minimum: 8}
           train_pairs: {type: integer, minimum: 0}
           train_overlap_min: {type: number, minimum: 0, maximum: 1}
+      ec:
+        type: object
+        additionalProperties: false
+        required: [num_pairs, offset, edge_frames]
+        properties:
+          num_pairs: {type: integer, minimum: 1}
+          offset: {type: array, minItems: 2, maxItems: 2, items: {type: integer, minimum: 1}}
+          edge_frames: {type: integer, minimum: 0}
   extractors:
     type: object
     additionalProperties: false
