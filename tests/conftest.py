@@ -15,10 +15,18 @@ SHARED = ROOT.parent / "shared"
 
 
 def run_snakemake(
-    workdir: Path, *targets: str, cores: int = 2, flags: tuple[str, ...] = (), config: tuple[str, ...] = ()
+    workdir: Path,
+    *targets: str,
+    cores: int = 2,
+    flags: tuple[str, ...] = (),
+    config: tuple[str, ...] = (),
+    snakefile: Path = ROOT / "Snakefile",
+    extra_env: dict[str, str] | None = None,
 ) -> subprocess.CompletedProcess:
-    """Run the project's Snakefile in ``workdir`` (holding its own config.yaml), as a user would."""
-    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{workdir / 'mlflow.db'}"}
+    """Run the project's Snakefile in ``workdir`` (holding its own config.yaml), as a user would.
+
+    ``extra_env`` is laid over the environment after the default sqlite store, so it may name another."""
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{workdir / 'mlflow.db'}", **(extra_env or {})}
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     cmd = [
         sys.executable,
@@ -26,7 +34,7 @@ def run_snakemake(
         "snakemake",
         *targets,
         "--snakefile",
-        str(ROOT / "Snakefile"),
+        str(snakefile),
         "--directory",
         str(workdir),
         "--cores",
