@@ -1,6 +1,7 @@
 """Command line: one subcommand per Snakemake rule. Argument parsing only; the work lives in einexus.steps.
 
-A user error (bad file, key or config value) prints one line and exits with status 2.
+A user error (bad file, key or config value) or an output the machine refuses (full disk, read-only or
+forbidden folder) prints one line and exits with status 2.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from einexus.errors import EinexusError
+from einexus.errors import UNWRITABLE, EinexusError, os_error_line
 
 
 def _params(text: str) -> dict:
@@ -599,6 +600,11 @@ def main(argv: list[str] | None = None) -> int:
         args.func(args)
     except EinexusError as err:
         print(f"einexus {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # written outside einexus.io: still the machine's refusal, not a bug
+        if err.errno not in UNWRITABLE:
+            raise
+        print(f"einexus {args.command}: error: {os_error_line(err)}", file=sys.stderr)
         return 2
     return 0
 

@@ -1,7 +1,9 @@
-"""One exception type for user-facing failures, so the CLI prints one line instead of a traceback."""
+"""User-facing failures (bad input, unwritable output), so the CLI prints one line instead of a traceback."""
 
 from __future__ import annotations
 
+import errno
+import os
 from pathlib import Path
 
 
@@ -18,9 +20,22 @@ class DataError(EinexusError):
         super().__init__(f"{self.path}: {problem}")
 
 
+class OutputError(DataError):
+    """An output cannot be written: the disk is full, or its folder is read-only or not permitted."""
+
+
 class ConfigError(EinexusError):
     """A config value is missing, of the wrong type, or out of range."""
 
     def __init__(self, key: str, problem: str, source: str | Path = "config"):
         self.key = key
         super().__init__(f"{source}: config key '{key}' {problem}")
+
+
+UNWRITABLE = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM})
+
+
+def os_error_line(err: OSError) -> str:
+    """One line for an OSError: the file it names, if any, and the system's word for the problem."""
+    problem = os.strerror(err.errno) if err.errno else (str(err).splitlines() or [type(err).__name__])[0]
+    return f"{err.filename}: {problem}" if err.filename else problem

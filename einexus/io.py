@@ -9,6 +9,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from einexus.errors import UNWRITABLE, OutputError
+
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -17,18 +19,32 @@ os.umask(_UMASK)
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):  # left by a writer that was killed
-        stale.unlink(missing_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):  # left by a writer that was killed
+            stale.unlink(missing_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as err:
+        if err.errno not in UNWRITABLE:
+            raise
+        raise _unwritable(path, err) from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
         os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600; a result should be as readable as any file
         os.replace(tmp_path, path)
+    except OSError as err:
+        # a full disk or a read-only folder, met while writing this output (not an input the block read)
+        if err.errno not in UNWRITABLE or err.filename not in (None, tmp, str(path)):
+            raise
+        raise _unwritable(path, err) from None
     finally:
         tmp_path.unlink(missing_ok=True)
+
+
+def _unwritable(path: Path, err: OSError) -> OutputError:
+    return OutputError(path, f"cannot be written: {os.strerror(err.errno)}")
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:

@@ -347,5 +347,5 @@ def test_estimate_homography_failures(monkeypatch):
         raise cv2.error("synthetic failure")
 
     monkeypatch.setattr(cv2, "findHomography", boom)
-    q = np.array([(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (2.0, 3.0)])
+    q = np.array([(0.0, 0.0), (100.0, 0.0), (0.0, 100.0), (100.0, 100.0), (200.0, 300.0)])
     assert m.estimate_homography(q, q) is None

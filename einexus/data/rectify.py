@@ -47,17 +47,23 @@ def rectification_maps(calib: mvsec.Calibration) -> tuple[np.ndarray, np.ndarray
     )
 
 
+def on_sensor(x: np.ndarray, y: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Raw coordinates that name a sensor pixel. Others (NaN, negative, past the edge) are corrupt: they are
+    dropped and counted as ``events_off_sensor``, never truncated onto pixel 0."""
+    return (x >= 0) & (x < width) & (y >= 0) & (y < height)
+
+
 def rectify_events(
     x: np.ndarray, y: np.ndarray, calib: mvsec.Calibration, width: int, height: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rectified coordinates from the dataset's maps, and the mask of those inside the output image."""
-    xi = x.astype(np.int64)
-    yi = y.astype(np.int64)
-    raw_ok = (xi >= 0) & (xi < calib.camera.width) & (yi >= 0) & (yi < calib.camera.height)
+    raw_ok = on_sensor(x, y, calib.camera.width, calib.camera.height)
+    xi = x[raw_ok].astype(np.int64)
+    yi = y[raw_ok].astype(np.int64)
     xr = np.full(len(x), -1.0, dtype=np.float32)
     yr = np.full(len(x), -1.0, dtype=np.float32)
-    xr[raw_ok] = calib.x_map[yi[raw_ok], xi[raw_ok]]
-    yr[raw_ok] = calib.y_map[yi[raw_ok], xi[raw_ok]]
+    xr[raw_ok] = calib.x_map[yi, xi]
+    yr[raw_ok] = calib.y_map[yi, xi]
     keep = raw_ok & (xr >= 0) & (xr <= width - 1) & (yr >= 0) & (yr <= height - 1)
     return xr, yr, keep
 
@@ -89,6 +95,8 @@ def rectify_mvsec(
             (gt_path, mvsec.POSE_TS, pose_t, len(poses)),
         ):
             check_sorted(values, str(path), key, strict=key == mvsec.POSE_TS)
+            if len(values) and values[0] < 0:
+                raise DataError(path, f"dataset '{key}' has negative timestamps (ROS time is unsigned)")
             if len(values) != n:
                 raise DataError(path, f"'{key}' has {len(values)} entries for {n} samples")
         bad = [i for i, T in enumerate(poses) if not is_rotation(T[:3, :3])]
@@ -122,13 +130,13 @@ def rectify_mvsec(
             ]
         )
         depth_rect = np.stack([read(depth, int(i))[rows, cols] for i in keep_depth]).astype(np.float32)
-        depth_rect[~(depth_rect > 0)] = np.nan
+        depth_rect[~(np.isfinite(depth_rect) & (depth_rect > 0))] = np.nan  # NaN: no depth, as MVSEC marks it
         # poses of the rectified camera: p_raw = R^T p_rect
         to_rect = np.eye(4)
         to_rect[:3, :3] = calib.R_rect.T
         T_w_rect = poses @ to_rect
 
-        counts = {"events_in": 0, "events_kept": 0}
+        counts = {"events_in": 0, "events_kept": 0, "events_off_sensor": 0}
         with atomic_path(out_path) as tmp, h5py.File(tmp, "w") as out:
             writer = SequenceWriter(
                 out,
@@ -146,6 +154,8 @@ def rectify_mvsec(
             for start in tqdm(range(0, events.shape[0], CHUNK), desc=f"rectify {sequence}", mininterval=10):
                 chunk = read(events, slice(start, start + CHUNK))
                 t = chunk[:, 2]
+                if not np.all(np.isfinite(t)) or (len(t) and t.min() < 0):
+                    raise DataError(data_path, f"'{mvsec.EVENTS}' timestamps are negative or not finite")
                 if len(t) and (t[0] < last_t or np.any(np.diff(t) < 0)):
                     raise DataError(data_path, f"'{mvsec.EVENTS}' timestamps are not sorted")
                 if not np.all(np.isin(chunk[:, 3], (-1.0, 1.0))):
@@ -164,6 +174,8 @@ def rectify_mvsec(
                 )
                 counts["events_in"] += len(t)
                 counts["events_kept"] += int(keep.sum())
+                off = ~on_sensor(chunk[:, 0], chunk[:, 1], cam.width, cam.height)
+                counts["events_off_sensor"] += int(off.sum())
                 writer.append_events(xr[keep], yr[keep], t[keep], chunk[keep, 3].astype(np.int8))
             writer.finish(frames, image_t[keep_img], depth_rect, depth_t[keep_depth], T_w_rect, pose_t)
         counts.update(frames=len(keep_img), depth_frames=len(keep_depth))

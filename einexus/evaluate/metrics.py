@@ -79,6 +79,13 @@ def _same_length(a: np.ndarray, b: np.ndarray, what: str) -> None:
         raise ValueError(f"{what} must have the same length, got {len(a)} and {len(b)}")
 
 
+def _on_one_line(p: FloatArray, tol_px: float) -> bool:
+    """Whether the points lie within ``tol_px`` (RMS) of one line: a degenerate set from which neither an
+    essential matrix nor a homography is determined, though OpenCV would still return one."""
+    spread = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    return float(spread[-1]) <= tol_px * np.sqrt(len(p))
+
+
 def _error_array(errors: ArrayLike, count_failures: bool) -> FloatArray:
     """Flatten per-pair errors and apply the failure policy (non-finite = failed pair)."""
     e = np.asarray(errors, dtype=np.float64).ravel()
@@ -186,8 +193,9 @@ def estimate_relative_pose(
     threshold becomes ``threshold_px / mean(fx0, fy0, fx1, fy1)`` (SuperGlue's normalisation).
     OpenCV may return several stacked 3x3 candidates; the one with the most cheirality-consistent
     inliers wins. Fewer than 5 matches, fewer than 5 distinct points in either image (OpenCV would
-    otherwise "succeed" on identical points), non-finite input, no candidate with a positive inlier
-    count, and any ``cv2.error`` all give ``None``: a failed pair, never a crash.
+    otherwise "succeed" on identical points), points on one line (within the threshold) in either image,
+    non-finite input, no candidate with a positive inlier count, and any ``cv2.error`` all give ``None``:
+    a failed pair, never a crash, nor an arbitrary pose.
     """
     p0 = _points(kpts0, "kpts0")
     p1 = _points(kpts1, "kpts1")
@@ -197,6 +205,8 @@ def estimate_relative_pose(
     if len(p0) < 5 or not (np.isfinite(p0).all() and np.isfinite(p1).all()):
         return None
     if len(np.unique(p0, axis=0)) < 5 or len(np.unique(p1, axis=0)) < 5:
+        return None
+    if _on_one_line(p0, threshold_px) or _on_one_line(p1, threshold_px):
         return None
 
     def normalise(p: FloatArray, K: FloatArray) -> FloatArray:
@@ -420,13 +430,16 @@ def estimate_homography(
 ) -> tuple[FloatArray, BoolArray] | None:
     """RANSAC homography from matches: ``(H, inlier mask)``, or ``None`` when it cannot be estimated.
 
-    Fewer than 4 matches, OpenCV returning no model, a non-finite model, or a ``cv2.error`` all give
-    ``None`` so that the pair is scored as a failure (corner error ``inf``).
+    Fewer than 4 matches, points on one line (within the threshold) on either side, OpenCV returning no
+    model, a non-finite model, or a ``cv2.error`` all give ``None`` so that the pair is scored as a failure
+    (corner error ``inf``).
     """
     p0 = _points(pts0, "pts0")
     p1 = _points(pts1, "pts1")
     _same_length(p0, p1, "pts0 and pts1")
     if len(p0) < 4 or not (np.isfinite(p0).all() and np.isfinite(p1).all()):
+        return None
+    if _on_one_line(p0, threshold_px) or _on_one_line(p1, threshold_px):
         return None
     try:
         H, mask = cv2.findHomography(p0, p1, method=cv2.RANSAC, ransacReprojThreshold=threshold_px)
