@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+import pandas as pd
 import torch
 
 from einexus.data.sequence import Sequence, open_sequences
@@ -32,6 +33,7 @@ from einexus.device import device_label, resolve_device
 from einexus.errors import EinexusError
 from einexus.events import event_mask, represent
 from einexus.features import DetectionConfig, Features, extract_features, image_features, model_outputs
+from einexus.models.lightglue import LightGlueMatcher
 from einexus.provenance import provenance
 from einexus.report.inference_time import STAGES, write_inference_table
 from einexus.steps.evaluate import OURS, JobModels, evenly, image_size_of, read_rpe_pairs
@@ -102,7 +104,11 @@ def pair_latency(
 
 
 def pipeline_row(
-    models: JobModels, seqs: dict[str, Sequence], pairs: Any, detection: DetectionConfig, timing: Timing
+    models: JobModels,
+    seqs: dict[str, Sequence],
+    pairs: pd.DataFrame,
+    detection: DetectionConfig,
+    timing: Timing,
 ) -> dict[str, Any]:
     """One table row: the median of each stage over all pairs and repeats, and what was timed."""
     times: dict[str, list[float]] = {s: [] for s in STAGES}
@@ -129,7 +135,7 @@ def _to_device(models: JobModels, device: torch.device) -> JobModels:
     models.teacher.to(device).eval()
     if models.student is not None:
         models.student.to(device).eval()
-    if hasattr(models.matcher, "model"):
+    if isinstance(models.matcher, LightGlueMatcher):
         models.matcher.model.to(device)
     return models
 
