@@ -216,8 +216,8 @@ def _splat_trilinear(
 ) -> None:  # pragma: no cover - compiled; covered through voxel_grid
     """Add each event's 8 trilinear corners (``tn`` in bin units) into the padded flat ``acc``, in place.
 
-    One compiled pass over the events: a numpy formulation needs ~15 array passes and eight scattered
-    ``np.add.at`` calls, and was about 4x slower on 1M events (``benchmarks/bench_voxel_grid.py``).
+    One compiled pass over the events, where a numpy formulation needs ~15 array passes and eight scattered
+    ``np.add.at`` calls (``benchmarks/bench_voxel_grid.py`` times it against the torch reference).
     Accumulation is float64, so that many small weights on one cell do not lose precision.
     """
     for i in range(x.shape[0]):

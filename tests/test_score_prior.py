@@ -62,3 +62,18 @@ def test_a_fresh_student_produces_the_set_statistics() -> None:
     np.testing.assert_allclose(logits.std(dim=(0, 2, 3), unbiased=False).numpy(), std, rtol=1e-3)
     with pytest.raises(EinexusError, match="65 channels"):
         student.set_score_statistics(mean[:3], std[:3])
+
+
+def test_statistics_do_not_depend_on_the_chunking() -> None:
+    rng = np.random.default_rng(0)
+    scores = (rng.random((7, 1, 16, 16)) / 80).astype(np.float16)
+    masks = rng.random((7, 1, 16, 16)) < 0.3
+    whole = logit_statistics(scores, masks, 8, chunk=100)
+    for chunk in (1, 3):
+        for a, b in zip(whole, logit_statistics(scores, masks, 8, chunk=chunk), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    logits = teacher_logits(scores, 8)  # against the direct formula
+    keep = cell_mask(masks, 8)[:, 0]
+    picked = logits.transpose(1, 0, 2, 3)[:, keep]
+    np.testing.assert_allclose(whole[0], picked.mean(axis=1), rtol=1e-9)
+    np.testing.assert_allclose(whole[1], picked.std(axis=1), rtol=1e-6)

@@ -45,15 +45,24 @@ def cell_mask(masks: np.ndarray, stride: int) -> np.ndarray:
     return masks[:, :, : h * stride, : w * stride].reshape(v, 1, h, stride, w, stride).any(axis=(3, 5))
 
 
-def logit_statistics(scores: np.ndarray, masks: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray]:
+def logit_statistics(
+    scores: np.ndarray, masks: np.ndarray, stride: int, chunk: int = 256
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-channel mean and standard deviation of the teacher's logits over event cells (``[C]`` each).
 
-    With no event cell at all the BatchNorm defaults (0, 1) are returned, i.e. nothing changes.
+    Accumulated over ``chunk`` views at a time, so that memory stays bounded (the ``paper`` preset caches
+    20000 views of 256 x 256). With no event cell at all the BatchNorm defaults (0, 1) are returned.
     """
-    logits = teacher_logits(scores, stride)
-    keep = np.broadcast_to(cell_mask(masks, stride), (logits.shape[0], 1, *logits.shape[2:]))[:, 0]
-    channels = logits.shape[1]
-    if not keep.any():
+    channels = 1 if stride == 1 else stride * stride + 1
+    total, squares, count = np.zeros(channels), np.zeros(channels), 0
+    for start in range(0, len(scores), chunk):
+        logits = teacher_logits(scores[start : start + chunk], stride)
+        keep = cell_mask(masks[start : start + chunk], stride)[:, 0]
+        picked = logits.transpose(1, 0, 2, 3)[:, keep]  # [C, N]
+        total += picked.sum(axis=1)
+        squares += np.square(picked).sum(axis=1)
+        count += picked.shape[1]
+    if count == 0:
         return np.zeros(channels), np.ones(channels)
-    picked = logits.transpose(1, 0, 2, 3)[:, keep]  # [C, N]
-    return picked.mean(axis=1), np.maximum(picked.std(axis=1), EPS)
+    mean = total / count
+    return mean, np.sqrt(np.maximum(squares / count - np.square(mean), EPS * EPS))
