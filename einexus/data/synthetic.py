@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import cv2
 import h5py
@@ -12,7 +13,7 @@ import numpy as np
 from tqdm import tqdm
 
 from einexus.data import mvsec
-from einexus.data.camera import FisheyeCamera, PinholeCamera
+from einexus.data.camera import FisheyeCamera, PinholeCamera, RadialTangentialCamera
 from einexus.data.render import Renderer, to_frame
 from einexus.data.scene import random_scene
 from einexus.data.simulator import EventBatch, SimulationStats, SimulatorParams, simulate_events
@@ -69,16 +70,53 @@ def synthetic_calibration(spec: CameraSpec) -> mvsec.Calibration:
     )
 
 
-def synthesize_sequence(spec: SequenceSpec, calib: mvsec.Calibration, data_path: Path, gt_path: Path) -> dict:
-    """Render one flight and write ``{seq}_data.hdf5`` and ``{seq}_gt.hdf5``; returns figures for logging."""
-    rng = np.random.default_rng(spec.seed)
-    scene = random_scene(np.random.default_rng([spec.seed, 1]), spec.scene, spec.num_boxes)
+class RecordingSpec(Protocol):
+    """What rendering a flight needs from a sequence spec (``SequenceSpec``, ``ECSequenceSpec``)."""
+
+    seed: int
+    duration_s: float
+    frame_rate: float
+    pose_rate: float
+    speed: float
+    rotation_dps: float
+    num_boxes: int
+    exposure: float
+    gamma: float
+    frame_noise: float
+    simulator: SimulatorParams
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One rendered flight: its renderer (for depth), frames, poses and simulated events, times from 0."""
+
+    renderer: Renderer
+    frame_t: np.ndarray
+    frames: np.ndarray
+    pose_t: np.ndarray
+    poses: np.ndarray
+    events: EventBatch
+    stats: SimulationStats
+
+    def figures(self) -> dict:
+        return recording_figures(self.events, self.stats, self.frame_t)
+
+
+def render_recording(
+    spec: RecordingSpec,
+    scene_kind: str,
+    camera: FisheyeCamera | RadialTangentialCamera,
+    rect: PinholeCamera | None = None,
+    R_rect: np.ndarray | None = None,
+) -> Recording:
+    """Render a seeded room and flight through ``camera``: frames, poses and events, as every dataset writer
+    needs them. Each random stream has its own seed, so one writer's extras (depth) change no other output."""
+    scene = random_scene(np.random.default_rng([spec.seed, 1]), scene_kind, spec.num_boxes)
     flight = random_flight(
         np.random.default_rng([spec.seed, 2]), scene.safe_lo, scene.safe_hi, spec.speed, spec.rotation_dps
     )
-    rect = PinholeCamera(K=calib.P[:3, :3], width=calib.camera.width, height=calib.camera.height)
-    renderer = Renderer(scene, calib.camera, rect, calib.R_rect, flight)
-
+    renderer = Renderer(scene, camera, rect, R_rect, flight)
+    rng = np.random.default_rng(spec.seed)
     frame_t = np.arange(0.0, spec.duration_s, 1.0 / spec.frame_rate)
     pose_t = np.arange(0.0, spec.duration_s + 1.0 / spec.pose_rate, 1.0 / spec.pose_rate)
     frames = np.stack(
@@ -87,7 +125,6 @@ def synthesize_sequence(spec: SequenceSpec, calib: mvsec.Calibration, data_path:
             for t in tqdm(frame_t, desc="frames", mininterval=10)
         ]
     )
-    depth = np.stack([renderer.depth(t) for t in tqdm(frame_t, desc="depth", mininterval=10)])
     events, stats = simulate_events(
         renderer.irradiance,
         0.0,
@@ -96,6 +133,15 @@ def synthesize_sequence(spec: SequenceSpec, calib: mvsec.Calibration, data_path:
         np.random.default_rng([spec.seed, 3]),
         progress=True,
     )
+    return Recording(renderer, frame_t, frames, pose_t, flight.pose(pose_t), events, stats)
+
+
+def synthesize_sequence(spec: SequenceSpec, calib: mvsec.Calibration, data_path: Path, gt_path: Path) -> dict:
+    """Render one flight and write ``{seq}_data.hdf5`` and ``{seq}_gt.hdf5``; returns figures for logging."""
+    rect = PinholeCamera(K=calib.P[:3, :3], width=calib.camera.width, height=calib.camera.height)
+    rec = render_recording(spec, spec.scene, calib.camera, rect, calib.R_rect)
+    frame_t, frames, events = rec.frame_t, rec.frames, rec.events
+    depth = np.stack([rec.renderer.depth(t) for t in tqdm(frame_t, desc="depth", mininterval=10)])
 
     rows = np.empty((len(events), 4), dtype=np.float64)
     rows[:, 0] = events.x
@@ -109,9 +155,9 @@ def synthesize_sequence(spec: SequenceSpec, calib: mvsec.Calibration, data_path:
     with atomic_path(gt_path) as tmp, h5py.File(tmp, "w") as f:
         f.create_dataset(mvsec.DEPTH, data=depth, chunks=(1, *depth.shape[1:]))
         f.create_dataset(mvsec.DEPTH_TS, data=frame_t + MVSEC_EPOCH)
-        f.create_dataset(mvsec.POSE, data=flight.pose(pose_t))
-        f.create_dataset(mvsec.POSE_TS, data=pose_t + MVSEC_EPOCH)
-    return recording_figures(events, stats, frame_t)
+        f.create_dataset(mvsec.POSE, data=rec.poses)
+        f.create_dataset(mvsec.POSE_TS, data=rec.pose_t + MVSEC_EPOCH)
+    return rec.figures()
 
 
 def recording_figures(events: EventBatch, stats: SimulationStats, frame_t: np.ndarray) -> dict:

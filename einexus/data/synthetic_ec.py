@@ -15,15 +15,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from einexus.data import ec
 from einexus.data.camera import RadialTangentialCamera
-from einexus.data.render import Renderer, to_frame
-from einexus.data.scene import random_scene
-from einexus.data.simulator import SimulatorParams, simulate_events
-from einexus.data.synthetic import recording_figures
-from einexus.data.trajectory import random_flight
+from einexus.data.simulator import SimulatorParams
+from einexus.data.synthetic import render_recording
 
 DAVIS240C_SIZE = (240, 180)
 
@@ -63,33 +59,12 @@ def synthesize_ec_sequence(spec: ECSequenceSpec, folder: str | Path) -> dict:
     """Render one recording into ``folder`` (events.txt, images.txt, images/, groundtruth.txt, calib.txt);
     returns figures for logging."""
     folder = Path(folder)
-    scene = random_scene(np.random.default_rng([spec.seed, 1]), "indoor", spec.num_boxes)
-    flight = random_flight(
-        np.random.default_rng([spec.seed, 2]), scene.safe_lo, scene.safe_hi, spec.speed, spec.rotation_dps
-    )
     calib = synthetic_ec_calibration(spec)
     camera = RadialTangentialCamera(calib.K, calib.distortion, spec.width, spec.height)
-    renderer = Renderer(scene, camera, None, None, flight)
-
-    rng = np.random.default_rng(spec.seed)
-    frame_t = np.arange(0.0, spec.duration_s, 1.0 / spec.frame_rate)
-    pose_t = np.arange(0.0, spec.duration_s + 1.0 / spec.pose_rate, 1.0 / spec.pose_rate)
-    frames = np.stack(
-        [
-            to_frame(renderer.irradiance(t), spec.exposure, spec.gamma, spec.frame_noise, rng)
-            for t in tqdm(frame_t, desc="frames", mininterval=10)
-        ]
-    )
-    events, stats = simulate_events(
-        renderer.irradiance,
-        0.0,
-        float(frame_t[-1]),
-        spec.simulator,
-        np.random.default_rng([spec.seed, 3]),
-        progress=True,
-    )
+    rec = render_recording(spec, "indoor", camera)
+    events = rec.events
     ec.write_calibration(folder / "calib.txt", calib)
-    ec.write_groundtruth(folder / "groundtruth.txt", pose_t, flight.pose(pose_t))
+    ec.write_groundtruth(folder / "groundtruth.txt", rec.pose_t, rec.poses)
     ec.write_events(folder / "events.txt", events.t, events.x, events.y, events.p)
-    ec.write_frames(folder, frame_t, frames)
-    return recording_figures(events, stats, frame_t)
+    ec.write_frames(folder, rec.frame_t, rec.frames)
+    return rec.figures()
