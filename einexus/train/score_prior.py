@@ -19,8 +19,18 @@ s))`` for a sigmoid (stride 1), and ``log p`` per cell position plus ``log(1 - s
 from __future__ import annotations
 
 import numpy as np
+import torch
+import torch.nn.functional as F
 
 EPS = 1e-6
+
+
+def _cells(maps: np.ndarray, stride: int) -> torch.Tensor:
+    """``[V, stride**2, h, w]`` of the whole cells of ``[V, 1, H, W]`` maps: ``pixel_unshuffle``, the inverse
+    of the pixel shuffle in ``logits_to_scores``."""
+    h, w = maps.shape[-2] // stride, maps.shape[-1] // stride
+    whole = np.ascontiguousarray(maps[..., : h * stride, : w * stride])
+    return F.pixel_unshuffle(torch.from_numpy(whole), stride)
 
 
 def teacher_logits(scores: np.ndarray, stride: int) -> np.ndarray:
@@ -28,10 +38,7 @@ def teacher_logits(scores: np.ndarray, stride: int) -> np.ndarray:
     s = np.clip(scores.astype(np.float64), EPS, 1.0 - EPS)
     if stride == 1:
         return np.log(s) - np.log1p(-s)
-    v, _, height, width = s.shape
-    h, w = height // stride, width // stride
-    cells = s[:, 0, : h * stride, : w * stride].reshape(v, h, stride, w, stride).transpose(0, 2, 4, 1, 3)
-    cells = cells.reshape(v, stride * stride, h, w)
+    cells = _cells(s, stride).numpy()
     dustbin = np.clip(1.0 - cells.sum(axis=1, keepdims=True), EPS, 1.0)
     return np.log(np.concatenate([cells, dustbin], axis=1))
 
@@ -40,9 +47,7 @@ def cell_mask(masks: np.ndarray, stride: int) -> np.ndarray:
     """``[V, 1, h, w]``: cells that hold at least one event pixel of the bool masks ``[V, 1, H, W]``."""
     if stride == 1:
         return masks
-    v, _, height, width = masks.shape
-    h, w = height // stride, width // stride
-    return masks[:, :, : h * stride, : w * stride].reshape(v, 1, h, stride, w, stride).any(axis=(3, 5))
+    return _cells(masks.astype(np.uint8), stride).amax(dim=1, keepdim=True).numpy() > 0
 
 
 def logit_statistics(
