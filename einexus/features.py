@@ -208,7 +208,8 @@ def image_features(model: nn.Module, frame: np.ndarray, cfg: DetectionConfig) ->
     return extract_features(out, int(model.stride), cfg.k, cfg.border, cfg.nms_radius)
 
 
-def _window_mask(events: EventWindow, height: int, width: int, cfg: DetectionConfig) -> np.ndarray:
+def window_mask(events: EventWindow, height: int, width: int, cfg: DetectionConfig) -> np.ndarray:
+    """The window's event mask as detection restricts keypoints to it (``cfg.event_mask_quirk``)."""
     return event_mask(events.x, events.y, height, width, authors_quirk=cfg.event_mask_quirk)
 
 
@@ -217,7 +218,7 @@ def masked_features(
 ) -> Features:
     """Features of an event-based model's outputs ``out`` on ``events``, scores x the window's event mask."""
     height, width = out["scores"].shape[-2:]
-    mask = _window_mask(events, height, width, cfg)
+    mask = window_mask(events, height, width, cfg)
     return extract_features(out, int(model.stride), cfg.k, cfg.border, cfg.nms_radius, mask=mask)
 
 
@@ -231,10 +232,22 @@ def student_event_outputs(
     width: int,
 ) -> dict[str, Tensor]:
     """The event extractor's outputs on the ``representation`` of a non-empty window ``t_range``."""
+    return model_outputs(model, event_tensor(events, representation, num_bins, t_range, height, width))
+
+
+def event_tensor(
+    events: EventWindow,
+    representation: str,
+    num_bins: int,
+    t_range: tuple[float, float],
+    height: int,
+    width: int,
+) -> Tensor:
+    """The ``[1, C, H, W]`` float32 student input: the ``representation`` of the window ``t_range``."""
     tensor = represent(
         representation, events.x, events.y, events.t, events.p, num_bins, height, width, t_range=t_range
     )
-    return model_outputs(model, torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None])
+    return torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None]
 
 
 def student_event_features(

@@ -16,6 +16,7 @@ models run there), and the table reports the median over all pairs and repeats. 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import re
 import statistics
 import time
@@ -31,8 +32,16 @@ import torch
 from einexus.data.sequence import Sequence, open_sequences
 from einexus.device import device_label, resolve_device
 from einexus.errors import EinexusError
-from einexus.events import event_mask, represent
-from einexus.features import DetectionConfig, Features, extract_features, image_features, model_outputs
+from einexus.features import (
+    DetectionConfig,
+    Features,
+    MatcherConfig,
+    event_tensor,
+    extract_features,
+    image_features,
+    model_outputs,
+    window_mask,
+)
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.provenance import provenance
 from einexus.report.inference_time import STAGES, write_inference_table
@@ -84,13 +93,12 @@ def pair_latency(
     frame = seq.image(image_index)
     h, w = seq.height, seq.width
 
-    def data() -> tuple[np.ndarray, np.ndarray]:
+    def data() -> tuple[torch.Tensor, np.ndarray]:
         ev = seq.events_between(*t_range)
-        tensor = represent(info.representation, ev.x, ev.y, ev.t, ev.p, info.num_bins, h, w, t_range=t_range)
-        return tensor, event_mask(ev.x, ev.y, h, w, authors_quirk=detection.event_mask_quirk)
+        tensor = event_tensor(ev, info.representation, info.num_bins, t_range, h, w)
+        return tensor, window_mask(ev, h, w, detection)
 
-    data_ms, (tensor, mask) = timing.measure(data)
-    batch = torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None]
+    data_ms, (batch, mask) = timing.measure(data)
 
     def extract() -> tuple[Features, Features]:
         out = model_outputs(models.student, batch)
@@ -140,6 +148,11 @@ def _to_device(models: JobModels, device: torch.device) -> JobModels:
     return models
 
 
+def _slug(row: dict[str, Any]) -> str:
+    """An MLflow-safe metric prefix for a row, e.g. ``superpoint_lg_f_s``."""
+    return re.sub(r"[^a-z0-9]+", "_", f"{row['extractor']} {row['matcher']}".lower()).strip("_")
+
+
 def inference_time_step(
     params: dict,
     extractor_files: list[Path],
@@ -181,13 +194,13 @@ def inference_time_step(
             for teacher, student, lightglue in zip(
                 extractor_files, student_files, matcher_files, strict=True
             ):
-                for matcher in (None, lightglue):
-                    models = JobModels.load(evaluation, "rpe", OURS, teacher, student, matcher, size)
+                with_lightglue = JobModels.load(evaluation, "rpe", OURS, teacher, student, lightglue, size)
+                with_mnn = dataclasses.replace(
+                    with_lightglue, matcher=MatcherConfig.from_params(evaluation), matcher_info=None
+                )
+                for models in (with_mnn, with_lightglue):
                     row = pipeline_row(_to_device(models, device), seqs, table, detection, timing)
                     rows.append(row | {"device": device_label(device), "num_pairs": len(table)})
-                    slug = re.sub(r"[^a-z0-9]+", "_", f"{row['extractor']} {row['matcher']}".lower()).strip(
-                        "_"
-                    )
-                    run.log_metrics({f"{slug}_{s}": row[s] for s in STAGES})
+                    run.log_metrics({f"{_slug(row)}_{s}": row[s] for s in STAGES})
             write_inference_table(rows, out, markdown, run.run_id)
             run.log_artifact(out)
