@@ -16,6 +16,7 @@ include: "workflow/rules/extractors.smk"
 include: "workflow/rules/lfd.smk"
 include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/lightglue.smk"
+include: "workflow/rules/baselines.smk"
 include: "workflow/rules/tables.smk"
 
 
@@ -32,6 +33,7 @@ rule all:
         [f"results/{name}.csv" for name in TABLES],
         "results/figure_temporal.csv",
         "results/figure_matches.png",
+        "results/figure_reconstructions.png",
         "results/figure_nms_topk.csv",
         "results/figure_lightglue_steps.csv",
         "results/table_inference_time.csv",

@@ -238,6 +238,27 @@ evaluation:
     num_pairs: 30
     num_frames: 20
 
+# Event-to-video baselines: a network reconstructs frames from the events, recurrently over each whole test
+# sequence (EVREAL's protocol: 5-bin voxel grids between consecutive frames, state reset at the start), and
+# the image-image pipeline runs on them: E_I on the reconstruction against E_I on the frame, matched by MNN
+# or by the Image-Image LightGlue (f.s., f.t.).
+baselines:
+  methods: [e2vid_plus, hypere2vid, firenet]
+  num_bins: 5
+  # null: trained by the workflow on the training sequences' frames (E2VID+, HyperE2VID); FireNet has no
+  # training rule, so null leaves its rows "not run". A path: official weights in their released layout.
+  # download (FireNet): EVREAL's released file from its upstream address, checked by sha256 (download.mirror
+  # or $EINEXUS_MIRROR may stand in for the network: it must hold firenet/model.pth).
+  weights: {e2vid_plus: null, hypere2vid: null, firenet: null}
+  firenet: {url: "https://github.com/ercanburak/EVREAL/raw/main/pretrained/FireNet/model.pth",
+            sha256: a64af3191a00e9f01cd47d086d9a88c35ff1e63756566ca44b4ff02301ca696e}
+  # Training of E2VID+ and HyperE2VID (supervised by the rendered frames, truncated back-propagation through
+  # `sequence_length` consecutive frame intervals of random crops): L1 + temporal consistency (no LPIPS: its
+  # VGG/AlexNet weights are not available offline).
+  training: {steps: 300, batch: 2, crop: 64, sequence_length: 8, lr: 1.0e-3, temporal_weight: 1.0,
+             checkpoint_every: 50}
+  figure_frames: 3             # results/figure_reconstructions.png: frames per test sequence
+
 # results/table_inference_time.csv (supplement): Ours per pair, split into data processing, extractor and
 # matcher; each stage is called `warmup` times, then timed `repeats` times on each of `num_pairs` test pairs
 # (the median is reported). The models run on extractors.device.
@@ -295,6 +316,10 @@ presets:
       similarity: {num_frames: 4, infer_dt_ms: [200, 400]}
       nms_topk: {nms_radii: [0, 4], top_k: [64, 128], num_pairs: 20, num_frames: 4}   # holds the evaluation setting
     inference_time: {num_pairs: 2, warmup: 1, repeats: 2}
+    baselines:   # HyperE2VID's network is covered by its unit tests; here it would add 13 jobs
+      methods: [e2vid_plus, firenet]
+      training: {steps: 3, batch: 1, crop: 32, sequence_length: 3, checkpoint_every: 2}
+      figure_frames: 1
   quick: {}
   paper:
     mvsec:
@@ -334,3 +359,5 @@ presets:
     evaluation:
       similarity: {num_frames: 400, infer_dt_ms: [50, 100, 200, 400, 800]}
       nms_topk: {num_pairs: 600, num_frames: 400}
+    baselines:   # E2VID trains on sequences of 40 voxel grids (Rebecq et al.); here as many steps as LFD
+      training: {steps: 20000, batch: 4, crop: 128, sequence_length: 40, checkpoint_every: 1000}

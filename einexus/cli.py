@@ -13,6 +13,10 @@ from pathlib import Path
 
 from einexus.errors import UNWRITABLE, EinexusError, os_error_line
 
+# the keys of models.reconstruction.RECONSTRUCTION_METHODS, spelled out so that parsing imports no torch
+BASELINE_CHOICES = ("e2vid_plus", "hypere2vid", "firenet")
+METHOD_CHOICES = ("image-image", "teacher-events", "ours", *BASELINE_CHOICES)
+
 
 def _params(text: str) -> dict:
     try:
@@ -154,6 +158,7 @@ def _cmd_rpe(args: argparse.Namespace) -> None:
         args.summary,
         args.run_id,
         args.matcher_file,
+        args.reconstructed_features,
     )
 
 
@@ -171,6 +176,7 @@ def _cmd_similarity(args: argparse.Namespace) -> None:
         args.out,
         args.summary,
         args.run_id,
+        args.reconstructed_features,
     )
 
 
@@ -300,6 +306,46 @@ def _cmd_inference_time(args: argparse.Namespace) -> None:
         args.out,
         args.markdown,
         args.run_id,
+    )
+
+
+def _cmd_download_firenet(args: argparse.Namespace) -> None:
+    from einexus.steps.reconstruction import download_firenet_step
+
+    download_firenet_step(_params(args.params), args.out)
+
+
+def _cmd_train_reconstruction(args: argparse.Namespace) -> None:
+    from einexus.steps.reconstruction import train_reconstruction_step
+
+    train_reconstruction_step(_params(args.params), args.method, args.sequences, args.out, args.run_id)
+
+
+def _cmd_reconstruct(args: argparse.Namespace) -> None:
+    from einexus.steps.reconstruction import reconstruct_step
+
+    reconstruct_step(_params(args.params), args.method, args.weights, args.sequence, args.out, args.run_id)
+
+
+def _cmd_reconstructed_features(args: argparse.Namespace) -> None:
+    from einexus.steps.reconstruction import reconstructed_features_step
+
+    reconstructed_features_step(
+        _params(args.params),
+        args.extractor_file,
+        args.reconstructions,
+        args.pairs,
+        args.sequences,
+        args.out,
+        args.run_id,
+    )
+
+
+def _cmd_figure_reconstructions(args: argparse.Namespace) -> None:
+    from einexus.steps.reconstruction import figure_reconstructions_step
+
+    figure_reconstructions_step(
+        _params(args.params), args.reconstructions, args.sequences, args.out, args.table
     )
 
 
@@ -463,10 +509,13 @@ def build_parser() -> argparse.ArgumentParser:
     ):
         p = add(name, func, help_)
         p.add_argument("--params", required=True)
-        p.add_argument("--method", required=True, choices=("image-image", "teacher-events", "ours"))
+        p.add_argument("--method", required=True, choices=METHOD_CHOICES)
         p.add_argument("--extractor-file", type=Path, required=True)
         p.add_argument("--image-features", type=Path, required=True, help="the image-features store")
         p.add_argument("--student", type=Path, default=None, help="the distilled student (method Ours)")
+        p.add_argument(
+            "--reconstructed-features", type=Path, default=None, help="E_I on a baseline's reconstructions"
+        )
         if name == "rpe":
             p.add_argument("--pairs", type=Path, required=True)
             p.add_argument("--matcher-file", type=Path, default=None, help="a trained LightGlue (else MNN)")
@@ -561,6 +610,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--markdown", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("download-firenet", _cmd_download_firenet, "EVREAL's FireNet weights, checked by sha256")
+    p.add_argument("--params", required=True)
+    p.add_argument("--out", type=Path, required=True)
+
+    p = add("train-reconstruction", _cmd_train_reconstruction, "train E2VID+ or HyperE2VID on frames")
+    p.add_argument("--params", required=True)
+    p.add_argument("--method", required=True, choices=("e2vid_plus", "hypere2vid"))
+    p.add_argument("--sequences", type=Path, nargs="+", required=True, help="rectified training sequences")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("reconstruct", _cmd_reconstruct, "a baseline's video of one sequence, one frame per image")
+    p.add_argument("--params", required=True)
+    p.add_argument("--method", required=True, choices=BASELINE_CHOICES)
+    p.add_argument("--weights", type=Path, required=True)
+    p.add_argument("--sequence", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("reconstructed-features", _cmd_reconstructed_features, "E_I on a baseline's reconstructions")
+    p.add_argument("--params", required=True)
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--reconstructions", type=Path, nargs="+", required=True, help="one per test sequence")
+    p.add_argument("--pairs", type=Path, required=True)
+    p.add_argument("--sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("figure-reconstructions", _cmd_figure_reconstructions, "ground truth beside each reconstruction")
+    p.add_argument("--params", required=True)
+    p.add_argument("--reconstructions", type=Path, nargs="+", required=True)
+    p.add_argument("--sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--table", type=Path, required=True, help="the reconstructions' MSE and SSIM (CSV)")
 
     p = add("table", _cmd_table, "one of the paper's tables from evaluation summaries")
     p.add_argument("--params", required=True)

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
@@ -53,11 +54,26 @@ def smoke_workdir(tmp: Path) -> Path:
     return tmp
 
 
+FIRENET_WEIGHTS = SHARED / "weights" / "firenet" / "model.pth"
+
+
+def enable_firenet_download(work: Path) -> dict[str, str]:
+    """Let the FireNet baseline download its official weights from the offline copy in ../shared, a mirror
+    of the upstream file: set ``baselines.weights.firenet: download`` in ``work``'s config and return the
+    environment naming the mirror. Without the copy, nothing changes and the FireNet rows are "not run"."""
+    if not FIRENET_WEIGHTS.exists():
+        return {}
+    config = yaml.safe_load((work / "config.yaml").read_text())
+    config["baselines"]["weights"]["firenet"] = "download"
+    (work / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    return {"EINEXUS_MIRROR": str(SHARED / "weights")}
+
+
 @pytest.fixture(scope="session")
 def smoke_run(tmp_path_factory) -> Path:
     """Everything the default target builds, on the smoke preset, by the real DAG; the working directory."""
     work = smoke_workdir(tmp_path_factory.mktemp("smoke"))
-    proc = run_snakemake(work)
+    proc = run_snakemake(work, extra_env=enable_firenet_download(work))
     assert proc.returncode == 0, proc.stderr[-4000:]
     return work
 

@@ -15,13 +15,16 @@ mlflow = pytest.importorskip("mlflow")
 from tiny_sequences import EVENTS_FROM, FRAME_T, save_tiny_models, write_tiny_pairs, write_tiny_sequence  # noqa: E402
 
 from einexus import tracking  # noqa: E402
+from einexus.data.reconstructed import Reconstruction  # noqa: E402
 from einexus.data.sequence import Sequence  # noqa: E402
 from einexus.errors import DataError, EinexusError  # noqa: E402
 from einexus.evaluate import image_store, pose, similarity  # noqa: E402
 from einexus.evaluate.summary import SUMMARY_COLUMNS  # noqa: E402
 from einexus.features import DetectionConfig  # noqa: E402
+from einexus.models.reconstruction import build_reconstructor, save_reconstructor  # noqa: E402
 from einexus.models.registry import new_image_extractor, save_image_extractor  # noqa: E402
 from einexus.steps import evaluate as steps  # noqa: E402
+from einexus.steps import reconstruction  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -178,6 +181,58 @@ def test_rpe_teacher_on_events_and_image_image(setup):
     assert "no_events" not in set(items["status"]) and items["num_events"].isna().all()
     assert (items["num_kpts0"] > 0).all() and s["infer_dt_ms"] == "" and s["representation"] == ""
     assert run.data.params["infer_dt_ms"] == "none"
+
+
+def test_a_reconstruction_baseline_is_evaluated_on_its_frames_by_the_image_pipeline(setup):
+    """Reconstruct each sequence with a (random) FireNet, put E_I on its frames, then RPE and similarity:
+    side 0 is the reconstruction of view 0's frame, no event window is read, the network is named."""
+    root = setup["root"]
+    tracking.init_tracking(root / "artifacts", stages=("baselines",))
+    torch.manual_seed(0)
+    save_reconstructor(root / "firenet.pt", build_reconstructor("firenet"), "trained:unit test FireNet")
+    recon = []
+    for seq in setup["seqs"]:
+        out = root / "recon" / seq.name
+        reconstruction.reconstruct_step({"seed": 0}, "firenet", root / "firenet.pt", seq, out, root / "r.id")
+        recon.append(out)
+    store = root / "recon_features.h5"
+    reconstruction.reconstructed_features_step(
+        params(100), root / "superpoint.pt", recon, setup["pairs"], setup["seqs"], store, root / "f.id"
+    )
+    o = outputs(root, "rpe_firenet")
+    args = (root / "superpoint.pt", setup["images"], None, setup["pairs"], setup["seqs"], 100)
+    steps.rpe_step(params(), "FireNet", *args, o["out"], o["summary"], o["run_id"], reconstructed_file=store)
+    items, s, run = check_run(o, "rpe")
+    assert "no_events" not in set(items["status"]) and items["num_events"].isna().all()
+    assert (s["method"], s["matcher"], s["infer_dt_ms"]) == ("FireNet", "MNN", "")
+    assert s["student_source"] == "trained:unit test FireNet" and run.data.params["method"] == "FireNet"
+    with Sequence.open(setup["seqs"][0]) as seq, image_store.ImageFeatureStore.open(
+        store, "test:superpoint", DetectionConfig(k=64), "FireNet"
+    ) as opened:
+        view0 = int(pd.read_csv(setup["pairs"], comment="#")["image0_index"].iloc[0])
+        from_store = opened.get(seq.name, view0)
+        with Reconstruction.open(recon[0], seq.image_t) as frames:
+            assert not np.array_equal(frames.image(view0), seq.image(view0))  # a reconstruction, no frame
+    first = items.iloc[0]
+    assert first["num_kpts0"] == len(from_store)
+
+    o = outputs(root, "similarity_firenet")
+    steps.similarity_step(
+        params(), "FireNet", root / "superpoint.pt", setup["images"], None, setup["seqs"], 100,
+        o["out"], o["summary"], o["run_id"], reconstructed_file=store,
+    )  # fmt: skip
+    items, s, _ = check_run(o, "similarity")
+    assert "no_events" not in set(items["status"]) and s["method"] == "FireNet"
+
+    o = outputs(root, "mixed_up")
+    out = (o["out"], o["summary"], o["run_id"])
+    with pytest.raises(DataError, match="holds features of real frames, but the job expects reconstructions"):
+        steps.rpe_step(params(), "FireNet", *args, *out, reconstructed_file=setup["images"])
+    with pytest.raises(EinexusError, match="'Image-Image' takes no reconstructed features"):
+        steps.rpe_step(params(), "Image-Image", *args, *out, reconstructed_file=store)
+    with pytest.raises(EinexusError, match="'HyperE2VID' needs reconstructed features"):
+        steps.rpe_step(params(), "HyperE2VID", *args, *out)
+    assert not o["out"].exists()
 
 
 def test_similarity_end_to_end_with_the_same_frames_for_every_dt(setup):

@@ -458,6 +458,22 @@ def test_figure_temporal_step(store, tmp_path):
     ]
 
 
+def test_a_baseline_without_a_window_is_a_flat_line_at_every_window(store, tmp_path):
+    """A reconstruction reads all the events, not a window: its one summary is drawn at each Δt."""
+    made = [
+        make_summary(tmp_path, store, task="similarity", train_dt_ms=400.0, infer_dt_ms=infer)[0]
+        for infer in (200.0, 400.0)
+    ]
+    flat, numbers = make_summary(tmp_path, store, task="similarity", method="E2VID+", representation="")
+    out_csv = tmp_path / "fig" / "temporal.csv"
+    figure_temporal_step(PARAMS, [*made, flat], out_csv, tmp_path / "t.png", tmp_path / "t.id")
+    df = pd.read_csv(out_csv)
+    baseline = df[df["method"] == "E2VID+"]
+    assert baseline["infer_dt_ms"].tolist() == [200.0, 400.0]
+    assert (baseline["vda@1"] == numbers["vda@1"]).all() and baseline["train_dt_ms"].isna().all()
+    assert baseline["repeatability@1_paper"].tolist() == [0.141, 0.141]  # the paper's flat E2VID+ line
+
+
 def test_figure_temporal_needs_the_windows(store, tmp_path):
     path, _ = make_summary(tmp_path, store, task="similarity", train_dt_ms=100.0)
     with pytest.raises(DataError, match="'infer_dt_ms' is empty") as err:

@@ -40,11 +40,14 @@ def _write_store(
     detection: DetectionConfig,
     weights_source: str,
     desc: str,
+    attrs: dict[str, str] | None = None,
 ) -> int:
     distinct = sorted({(s, int(i)) for s, i in items})
     with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as h5:
         h5.attrs["format"] = FORMAT
         h5.attrs["weights_source"] = weights_source
+        for key, value in (attrs or {}).items():
+            h5.attrs[key] = value
         for name in DETECTION_ATTRS:
             h5.attrs[name] = int(getattr(detection, name))
         for s, i in tqdm(distinct, desc=desc, unit="frame", mininterval=10):
@@ -63,14 +66,22 @@ def write_image_features(
     frames: list[tuple[str, int]],
     detection: DetectionConfig,
     weights_source: str,
+    reconstruction: tuple[str, str] | None = None,
 ) -> int:
-    """E_I's features on each distinct frame, written atomically; returns the number of frames."""
+    """E_I's features on each distinct frame, written atomically; returns the number of frames.
+
+    ``sequences`` need only ``image(index)``: a baseline's reconstructions (``data.reconstructed``) pass
+    for frames, with ``reconstruction = (method, its weights' source)`` recorded in the store.
+    """
 
     def features_of(s: str, i: int) -> Features:
         with torch.inference_mode():
             return image_features(model, sequences[s].image(i), detection)
 
-    return _write_store(path, frames, features_of, detection, weights_source, "image features")
+    attrs = None
+    if reconstruction is not None:
+        attrs = {"reconstruction_method": reconstruction[0], "reconstruction_source": reconstruction[1]}
+    return _write_store(path, frames, features_of, detection, weights_source, "image features", attrs)
 
 
 def write_event_features(
@@ -116,7 +127,14 @@ class ImageFeatureStore:
         self.path = path
 
     @classmethod
-    def open(cls, path: Path, weights_source: str, detection: DetectionConfig) -> ImageFeatureStore:
+    def open(
+        cls,
+        path: Path,
+        weights_source: str,
+        detection: DetectionConfig,
+        reconstruction_method: str | None = None,
+    ) -> ImageFeatureStore:
+        """``reconstruction_method``: the store must hold E_I on that baseline's reconstructions."""
         path = Path(path)
         try:
             h5 = h5py.File(path, "r")
@@ -124,16 +142,30 @@ class ImageFeatureStore:
             raise DataError(path, f"not a readable HDF5 file ({type(error).__name__})") from None
         store = cls(h5, path)
         try:
-            store._check(weights_source, detection)
+            store._check(weights_source, detection, reconstruction_method)
         except DataError:
             h5.close()
             raise
         return store
 
-    def _check(self, weights_source: str, detection: DetectionConfig) -> None:
+    @property
+    def reconstruction_source(self) -> str:
+        """The weights of the network whose reconstructions the features are on ("" for real frames)."""
+        return str(self._h5.attrs.get("reconstruction_source", ""))
+
+    def _check(
+        self, weights_source: str, detection: DetectionConfig, reconstruction_method: str | None
+    ) -> None:
         attrs = self._h5.attrs
         if attrs.get("format") != FORMAT:
             raise DataError(self.path, f"not an image-feature store (format {attrs.get('format')!r})")
+        found = attrs.get("reconstruction_method")
+        if found != reconstruction_method:
+            def what(method: str | None) -> str:
+                return f"reconstructions of {method}" if method else "real frames"
+
+            expected = what(reconstruction_method)
+            raise DataError(self.path, f"holds features of {what(found)}, but the job expects {expected}")
         made_with = attrs.get("weights_source")
         if made_with != weights_source:
             raise DataError(

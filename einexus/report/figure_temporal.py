@@ -21,6 +21,7 @@ from einexus.report.tables import (  # noqa: E402
     PAPER_SUFFIX,
     check_unique,
     extractor_name,
+    is_baseline,
     method_rank,
     modality,
 )
@@ -47,18 +48,26 @@ def _key(label: str, train: float | None, infer: float | None) -> tuple:
     return (label.strip().casefold(), _dt(train), _dt(infer))
 
 
+def _is_baseline(s: Summary) -> bool:
+    """A reconstruction baseline's summary: it reads no event window, so it is a flat line."""
+    return is_baseline(s.method) and s.infer_dt_ms is None
+
+
 def temporal_table(summaries: list[Summary]) -> pd.DataFrame:
     """Rows (method, train_dt_ms, infer_dt_ms, repeatability@1, its paper value, vda@1, its paper value,
-    run_id), ordered by method, training Δt, inference Δt."""
+    run_id), ordered by method, training Δt, inference Δt. A baseline's one summary (it reads no event
+    window) becomes a flat line: the same values at every inference Δt of the other curves."""
     for s in summaries:
         if s.task != "similarity":
             raise DataError(s.path, f"task is '{s.task}', the temporal figure needs 'similarity' summaries")
-        if s.infer_dt_ms is None:
+        if s.infer_dt_ms is None and not _is_baseline(s):
             raise DataError(s.path, "column 'infer_dt_ms' is empty; the temporal figure needs it")
-        if s.student_source and s.train_dt_ms is None:
+        if s.student_source and s.train_dt_ms is None and not _is_baseline(s):
             raise DataError(
                 s.path, "column 'train_dt_ms' is empty; the temporal figure needs it for a student"
             )
+    windows = sorted({s.infer_dt_ms for s in summaries if s.infer_dt_ms is not None})
+    points = [(s, dt) for s in summaries for dt in (windows if _is_baseline(s) else [s.infer_dt_ms])]
     check_unique(summaries, lambda s: _key(temporal_label(s), s.train_dt_ms, s.infer_dt_ms), "curve point")
     ref = load_reference("temporal")
     paper = {
@@ -66,14 +75,15 @@ def temporal_table(summaries: list[Summary]) -> pd.DataFrame:
         for _, r in ref.iterrows()
     }
 
-    def order(s: Summary) -> tuple:
+    def order(point: tuple[Summary, float]) -> tuple:
+        s, infer = point
         train = -1.0 if s.train_dt_ms is None else s.train_dt_ms
-        return (method_rank(s.method), temporal_label(s), train, s.infer_dt_ms)
+        return (method_rank(s.method), temporal_label(s), train, infer)
 
     rows = []
-    for s in sorted(summaries, key=order):
-        values = paper.get(_key(temporal_label(s), s.train_dt_ms, s.infer_dt_ms), {})
-        row = {"method": temporal_label(s), "train_dt_ms": s.train_dt_ms, "infer_dt_ms": s.infer_dt_ms}
+    for s, infer in sorted(points, key=order):
+        values = paper.get(_key(temporal_label(s), s.train_dt_ms, infer), {})
+        row = {"method": temporal_label(s), "train_dt_ms": s.train_dt_ms, "infer_dt_ms": infer}
         for m in METRICS:
             row[m] = s.metrics[m]
             row[m + PAPER_SUFFIX] = values.get(m, math.nan)

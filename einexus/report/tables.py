@@ -64,12 +64,19 @@ def method_rank(method: str) -> tuple:
     return (1, *_rank(method, BASELINE_ORDER))
 
 
+def is_baseline(method: str) -> bool:
+    """A reconstruction baseline: frame-frame matching on frames a network made from the events."""
+    return modality(method) == "intra" and _norm(method) != _norm("Image-Image")
+
+
 def weights_label(s: Summary) -> str:
-    """The teacher's weights, and for a student or a trained matcher also theirs."""
+    """The teacher's weights, and for a student, a reconstruction network or a trained matcher also theirs
+    (a baseline's summary keeps its network's weights in ``student_source``, the event side's column)."""
     if not (s.student_source or s.matcher_source):
         return s.teacher_source
     parts = [f"teacher: {s.teacher_source}"]
-    parts += [f"student: {s.student_source}"] if s.student_source else []
+    event_side = "reconstruction" if is_baseline(s.method) else "student"
+    parts += [f"{event_side}: {s.student_source}"] if s.student_source else []
     parts += [f"matcher: {s.matcher_source}"] if s.matcher_source else []
     return ", ".join(parts)
 

@@ -4,10 +4,15 @@ A job evaluates one method with one image extractor E_I at one inference window 
 
 * ``"Ours"``: the distilled event extractor E_E on its event representation of ``[t - dt, t]``;
 * ``"Teacher on events"``: the frozen E_I on the event-count image of the same window;
-* ``"Image-Image"`` (RPE only): E_I on the frame at the event time.
+* ``"Image-Image"`` (RPE only): E_I on the frame at the event time;
+* a reconstruction baseline (``"E2VID+"``, ``"HyperE2VID"``, ``"FireNet"``): E_I on the frame that the
+  network reconstructed from the events at that time (``einexus.steps.reconstruction``), matched by the
+  image-image pipeline (MNN, or the Image-Image LightGlue).
 
-Side 1 is always E_I on the other frame. Both event methods restrict detection to the 3x3-dilated event
-mask. Outputs: the per-item CSV (one row per pair or frame, with a ``status``), the one-row summary CSV
+Side 1 is always E_I on the other frame. Ours and Teacher on events restrict detection to the 3x3-dilated
+event mask; a reconstruction is a whole frame, so a baseline detects anywhere, as on a frame.
+
+Outputs: the per-item CSV (one row per pair or frame, with a ``status``), the one-row summary CSV
 (``einexus.evaluate.summary``), and ``run_id``. Image-side features are computed once per extractor by
 ``image_features_step`` (``einexus.evaluate.image_store``) and read by every job; event-side features once
 per job and (sequence, window end).
@@ -44,6 +49,7 @@ from einexus.gt_matches import ground_truth_matches
 from einexus.io import atomic_path
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import MatcherInfo, load_matcher
+from einexus.models.reconstruction import RECONSTRUCTION_NAMES
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import StudentInfo, load_student
 from einexus.provenance import provenance
@@ -54,8 +60,14 @@ from einexus.tracking import job_run
 DATASET = "mvsec"
 OURS, TEACHER_ON_EVENTS, IMAGE_IMAGE = "Ours", "Teacher on events", "Image-Image"
 METHODS = (IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS)
-METHOD_SLUGS = {"image-image": IMAGE_IMAGE, "ours": OURS, "teacher-events": TEACHER_ON_EVENTS}  # file names
-TASK_METHODS = {"rpe": METHODS, "similarity": (OURS, TEACHER_ON_EVENTS)}
+BASELINES = tuple(RECONSTRUCTION_NAMES.values())
+METHOD_SLUGS = {  # file names
+    "image-image": IMAGE_IMAGE,
+    "ours": OURS,
+    "teacher-events": TEACHER_ON_EVENTS,
+    **RECONSTRUCTION_NAMES,
+}
+TASK_METHODS = {"rpe": METHODS + BASELINES, "similarity": (OURS, TEACHER_ON_EVENTS, *BASELINES)}
 COUNT_IMAGE = "count_image"  # the representation column of "Teacher on events"
 PAIR_COLUMNS = ["sequence", "view0", "view1", "event_t", "image_t", "image0_index", "image1_index"]
 FRAME_COLUMNS = ["sequence", "image_index", "image_t"]
@@ -154,6 +166,7 @@ class Evaluator:
     matcher_info: MatcherInfo | None
     min_matches: int
     infer_dt_ms: int | None
+    reconstructed: ImageFeatureStore | None = None  # a baseline's side 0: E_I on the reconstructions
 
     @classmethod
     def load(
@@ -167,20 +180,29 @@ class Evaluator:
         infer_dt_ms: int,
         matcher_file: Path | None = None,
         image_size: tuple[int, int] = (0, 0),
+        reconstructed_file: Path | None = None,
     ) -> Evaluator:
         evaluation = params["evaluation"]
         models = JobModels.load(
             evaluation, task, method, extractor_file, student_file, matcher_file, image_size
         )
-        dt = None if method == IMAGE_IMAGE else int(infer_dt_ms)
+        if (method in BASELINES) != (reconstructed_file is not None):
+            need = "needs" if method in BASELINES else "takes no"
+            need += " reconstructed features"
+            raise EinexusError(f"evaluate {task}: method {method!r} {need}")
+        dt = int(infer_dt_ms) if method in (OURS, TEACHER_ON_EVENTS) else None  # a window: only these
         if dt is not None and dt <= 0:
             raise EinexusError(f"evaluate {task}: infer_dt_ms must be positive, got {infer_dt_ms}")
         detection = DetectionConfig.from_params(evaluation)
+        source = models.teacher.weights_source
+        reconstructed = None
+        if reconstructed_file is not None:
+            reconstructed = ImageFeatureStore.open(reconstructed_file, source, detection, method)
         return cls(
             method=method,
             extractor=models.extractor,
             teacher=models.teacher,
-            images=ImageFeatureStore.open(image_features_file, models.teacher.weights_source, detection),
+            images=ImageFeatureStore.open(image_features_file, source, detection),
             student=models.student,
             info=models.info,
             detection=detection,
@@ -188,14 +210,26 @@ class Evaluator:
             matcher_info=models.matcher_info,
             min_matches=int(evaluation.get("min_matches", 5)),
             infer_dt_ms=dt,
+            reconstructed=reconstructed,
         )
 
     @property
     def event_based(self) -> bool:
-        return self.method != IMAGE_IMAGE
+        """Side 0 comes from the event window (Ours, Teacher on events), not from a stored frame."""
+        return self.method in (OURS, TEACHER_ON_EVENTS)
 
     def image_side(self, sequence: str, index: int) -> Features:
         return self.images.get(sequence, index)
+
+    def frame_side(self, sequence: str, index: int) -> Features:
+        """Side 0 of a frame-based method: the frame itself, or a baseline's reconstruction of it."""
+        store = self.reconstructed if self.reconstructed is not None else self.images
+        return store.get(sequence, index)
+
+    def close(self) -> None:
+        self.images.close()
+        if self.reconstructed is not None:
+            self.reconstructed.close()
 
     def event_side(self, seq: Sequence, t_end: float) -> tuple[Features, int]:
         """Features of the events in ``[t_end - infer_dt, t_end)`` and their number.
@@ -244,6 +278,8 @@ class Evaluator:
         }
         if self.method == TEACHER_ON_EVENTS:
             meta["representation"] = COUNT_IMAGE
+        if self.reconstructed is not None:  # the event side's network: here the reconstruction's
+            meta["student_source"] = self.reconstructed.reconstruction_source
         if self.matcher_info is not None:
             meta["matcher_source"] = (
                 f"{self.matcher_info.matcher_source}; init {self.matcher_info.init_source}"
@@ -300,7 +336,8 @@ def _lightglue(
     if task != "rpe" or method == TEACHER_ON_EVENTS:
         raise EinexusError(f"evaluate {task}: LightGlue matches Image-Image and Ours in RPE, not {method!r}")
     model, info = load_matcher(path)
-    expected = (extractor, method, teacher.weights_source, student.student_source if student else "")
+    trained_on = IMAGE_IMAGE if method in BASELINES else method  # a baseline matches frame to frame
+    expected = (extractor, trained_on, teacher.weights_source, student.student_source if student else "")
     found = (info.extractor, info.method, info.teacher_source, info.student_source)
     if found != expected:
         raise DataError(path, f"trained on {found}, but this job evaluates {expected}")
@@ -368,7 +405,7 @@ def evaluate_rpe(ev: Evaluator, pairs: pd.DataFrame, seqs: dict[str, Sequence]) 
                 t = float(rec["event_t"])
                 f0, n_events = events.get((s, t), lambda seq=seq, t=t: ev.event_side(seq, t))
             else:
-                f0, n_events = ev.image_side(s, int(rec["image0_index"])), None
+                f0, n_events = ev.frame_side(s, int(rec["image0_index"])), None
             T = pair_pose(rec)
             metrics = pose.evaluate_pair(
                 f0, f1, seq.K, seq.K, T, ev.matcher, ev.min_matches, num_events=n_events
@@ -397,6 +434,7 @@ def open_rpe(
     sequences: list[Path],
     infer_dt_ms: int,
     matcher_file: Path | None,
+    reconstructed_file: Path | None = None,
 ) -> tuple[Evaluator, dict[str, Sequence], pd.DataFrame]:
     """The sequences, the RPE evaluator (its stores closed with ``stack``) and the checked pairs table."""
     seqs = open_sequences(stack, sequences)
@@ -411,8 +449,9 @@ def open_rpe(
         infer_dt_ms,
         matcher_file,
         size,
+        reconstructed_file,
     )
-    stack.enter_context(ev.images)
+    stack.callback(ev.close)
     return ev, seqs, read_rpe_pairs(Path(pairs), seqs)
 
 
@@ -429,10 +468,13 @@ def rpe_step(
     summary: Path,
     run_id: Path,
     matcher_file: Path | None = None,
+    reconstructed_file: Path | None = None,
 ) -> None:
     """Relative pose estimation on the MVSEC-RPE pairs: per-pair CSV ``out``, one-row ``summary``.
 
     ``matcher_file``: a trained LightGlue (``matcher_io``) instead of the configured MNN.
+    ``reconstructed_file``: a baseline's store of E_I on its reconstructions (``reconstructed_features_step``
+    in ``steps.reconstruction``).
     """
     task = "rpe"
     seed = params.get("seed")
@@ -440,7 +482,7 @@ def rpe_step(
     with contextlib.ExitStack() as stack:
         ev, seqs, pair_table = open_rpe(
             stack, params, method, extractor_file, image_features_file, student_file, pairs, sequences,
-            infer_dt_ms, matcher_file,
+            infer_dt_ms, matcher_file, reconstructed_file,
         )  # fmt: skip
         with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:
             items = evaluate_rpe(ev, pair_table, seqs)
@@ -501,8 +543,8 @@ def evaluate_similarity(
         for name, index in frames:
             seq = seqs[name]
             t = float(seq.image_t[index])
-            f0, n_events = ev.event_side(seq, t)
-            f1 = ev.image_side(name, index) if n_events else Features.empty(f0.descriptor_dim)
+            f0, n_events = ev.event_side(seq, t) if ev.event_based else (ev.frame_side(name, index), None)
+            f1 = ev.image_side(name, index) if n_events != 0 else Features.empty(f0.descriptor_dim)
             metrics = similarity.evaluate_frame(
                 f0, f1, seq.width, seq.height, ev.matcher, ev.min_matches, num_events=n_events
             )
@@ -522,14 +564,18 @@ def similarity_step(
     out: Path,
     summary: Path,
     run_id: Path,
+    reconstructed_file: Path | None = None,
 ) -> None:
     """Event-vs-image similarity on frames of the test sequences: per-frame CSV ``out``, ``summary``."""
     task = "similarity"
-    ev = Evaluator.load(params, task, method, extractor_file, image_features_file, student_file, infer_dt_ms)
+    ev = Evaluator.load(
+        params, task, method, extractor_file, image_features_file, student_file, infer_dt_ms,
+        reconstructed_file=reconstructed_file,
+    )  # fmt: skip
     seed = params.get("seed")
     tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
     with contextlib.ExitStack() as stack:
-        stack.enter_context(ev.images)
+        stack.callback(ev.close)
         seqs = open_sequences(stack, sequences)
         frames = similarity_frames(params, seqs)
         with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:

@@ -1,6 +1,7 @@
 # Shared wiring: the validated configuration, paths, and the JSON parameter slices handed to each job.
 import json
 import os
+import re
 import shlex
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ from einexus.config import resolve
 from einexus.data.ec import TEXT_FILES as EC_TEXT_FILES
 from einexus.data.mvsec import scene_of
 from einexus.errors import ConfigError
+from einexus.models.reconstruction import RECONSTRUCTION_NAMES
 from einexus.models.registry import EXTRACTORS
 
 try:
@@ -45,6 +47,7 @@ wildcard_constraints:
     student=r"(voxel|stack|time_surface)_dt[0-9]+_[a-z+]+",
     method=r"image-image|teacher-events",
     init=r"scratch|finetune",
+    baseline=r"e2vid_plus|hypere2vid|firenet",
 
 
 def mvsec_raw(sequence, kind):
@@ -182,3 +185,40 @@ def eval_outputs(task, stem):
     """The three outputs of an evaluation job; ``stem`` may hold wildcards."""
     base = f"results/eval/mvsec/{task}/{{extractor}}/{stem}"
     return {"per_item": f"{base}.csv", "summary": f"{base}.summary.csv", "run_id": f"{base}.csv.run_id"}
+
+
+BASE = CFG["baselines"]
+TRAINABLE_BASELINES = ["e2vid_plus", "hypere2vid"]  # FireNet runs only with its official weights
+FIRENET_DOWNLOAD = "models/reconstruction/firenet_official.pth"
+RECONSTRUCTED_FEATURES = "data/features/mvsec/{extractor}_{baseline}.h5"
+
+
+def reconstruction_weights(baseline):
+    """The weights a baseline reconstructs with: the user's file, the downloaded one, or trained here."""
+    weights = BASE["weights"][baseline]
+    if weights == "download":
+        return FIRENET_DOWNLOAD
+    return weights or f"models/reconstruction/{baseline}.pt"
+
+
+RUN_BASELINES = [b for b in BASE["methods"] if BASE["weights"][b] or b in TRAINABLE_BASELINES]
+SKIPPED_BASELINES = [b for b in BASE["methods"] if b not in RUN_BASELINES]
+
+
+def reconstructed(baseline, sequence):
+    return f"data/reconstructed/mvsec/{baseline}/{sequence}.h5"
+
+
+def baseline_similarity_summary(extractor, baseline):
+    """A reconstruction does not depend on an inference window: one similarity job per baseline."""
+    return f"results/eval/mvsec/similarity/{extractor}/{baseline}_mnn.summary.csv"
+
+
+def image_image_matcher_slugs(extractor):
+    """The LightGlue slugs of the Image-Image rows, which the baselines share."""
+    return [f"lg-{i}" for m, i in lightglue_matchers(extractor) if m == "image-image"]
+
+
+def baseline_matcher(w):
+    """MNN, or the Image-Image LightGlue of this extractor (a baseline matches frame to frame)."""
+    return {} if w.matcher == "mnn" else {"matcher": matcher(w.extractor, "image-image", w.matcher[3:])}

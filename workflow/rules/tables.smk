@@ -6,16 +6,19 @@ TABLES = {
     "table_rpe": (
         "rpe_mvsec",
         [rpe_summary(e, m) for e in EXTRACTORS for m in ("image-image", "teacher-events", f"ours-{MAIN_STUDENT}")]
-        + [rpe_summary(e, m, f"lg-{i}") for e in EXTRACTORS for m, i in lightglue_matchers(e)],
+        + [rpe_summary(e, m, f"lg-{i}") for e in EXTRACTORS for m, i in lightglue_matchers(e)]
+        + [rpe_summary(e, b, m) for e in EXTRACTORS for b in RUN_BASELINES for m in ["mnn", *image_image_matcher_slugs(e)]],
     ),
     "table_similarity": (
         "similarity",
         [similarity_summary(e, "teacher-events", LFD["dt_ms"]) for e in EXTRACTORS]
-        + [similarity_summary(e, f"ours-{MAIN_STUDENT}", LFD["dt_ms"]) for e in EXTRACTORS],
+        + [similarity_summary(e, f"ours-{MAIN_STUDENT}", LFD["dt_ms"]) for e in EXTRACTORS]
+        + [baseline_similarity_summary(e, b) for e in EXTRACTORS for b in RUN_BASELINES],
     ),
     "table_representation": (
         "representation",
-        [ours_similarity_summary(ABLATION["extractor"], r, LFD["dt_ms"], LFD["losses"], LFD["dt_ms"]) for r in ABLATION["representations"]],
+        [ours_similarity_summary(ABLATION["extractor"], r, LFD["dt_ms"], LFD["losses"], LFD["dt_ms"]) for r in ABLATION["representations"]]
+        + [baseline_similarity_summary(ABLATION["extractor"], b) for b in RUN_BASELINES],
     ),
     "table_loss_ablation": (
         "loss_ablation",
@@ -25,16 +28,24 @@ TABLES = {
 # Rows the workflow cannot produce offline, shown with their reason (einexus.report.tables.NotRun).
 NOT_RUN = {
     "table_rpe": [
-        f"{e}|Image-Image|LG (f.t.)|no official {e} image-image LightGlue offline (lightglue.official.{e})"
+        f"{e}|{m}|LG (f.t.)|no official {e} image-image LightGlue offline (lightglue.official.{e})"
         for e in LG["finetune"]
         if not lightglue_official(e)
+        for m in ["Image-Image", *(RECONSTRUCTION_NAMES[b] for b in RUN_BASELINES)]
+    ]
+    + [
+        f"{e}|{RECONSTRUCTION_NAMES[b]}|{m}|no {RECONSTRUCTION_NAMES[b]} weights offline (baselines.weights.{b}: "
+        "a path, or download with internet)"
+        for e in EXTRACTORS
+        for b in SKIPPED_BASELINES
+        for m in ["MNN", "LG (f.s.)", "LG (f.t.)"][: 1 + len(image_image_matcher_slugs(e))]
     ],
 }
 TEMPORAL_INPUTS = [
     ours_similarity_summary(ABLATION["extractor"], LFD["representation"], dt, LFD["losses"], infer)
     for dt in ABLATION["dt_ms"]
     for infer in SIM_DT_MS
-]
+] + [baseline_similarity_summary(ABLATION["extractor"], b) for b in RUN_BASELINES]  # the flat lines
 
 
 rule table:

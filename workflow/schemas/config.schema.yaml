@@ -3,7 +3,7 @@ description: einexus configuration, after the chosen preset has been merged in
 type: object
 additionalProperties: false
 required: [preset, seed, mlflow, mvsec, download, synthetic, benchmark, extractors, lfd, lightglue, evaluation,
-           inference_time]
+           baselines, inference_time]
 definitions:
   extractor_weights:
     type: object
@@ -404,6 +404,41 @@ properties:
           top_k: {type: array, minItems: 1, uniqueItems: true, items: {type: integer, minimum: 1}}
           num_pairs: {type: integer, minimum: 1}
           num_frames: {type: integer, minimum: 1}
+  baselines:
+    type: object
+    additionalProperties: false
+    required: [methods, num_bins, weights, firenet, training, figure_frames]
+    properties:
+      methods: {type: array, uniqueItems: true, items: {type: string, enum: [e2vid_plus, hypere2vid, firenet]}}
+      num_bins: {type: integer, minimum: 1}
+      weights:
+        type: object
+        additionalProperties: false
+        required: [e2vid_plus, hypere2vid, firenet]
+        properties:
+          e2vid_plus: {type: [string, "null"], minLength: 1, not: {const: download}}
+          hypere2vid: {type: [string, "null"], minLength: 1, not: {const: download}}
+          firenet: {type: [string, "null"], minLength: 1}
+      firenet:
+        type: object
+        additionalProperties: false
+        required: [url, sha256]
+        properties:
+          url: {type: string, pattern: "^https?://"}
+          sha256: {type: string, pattern: "^[0-9a-f]{64}$"}
+      training:
+        type: object
+        additionalProperties: false
+        required: [steps, batch, crop, sequence_length, lr, temporal_weight, checkpoint_every]
+        properties:
+          steps: {type: integer, minimum: 1}
+          batch: {type: integer, minimum: 1}
+          crop: {type: integer, minimum: 16, multipleOf: 8}
+          sequence_length: {type: integer, minimum: 2}
+          lr: {type: number, exclusiveMinimum: 0}
+          temporal_weight: {type: number, minimum: 0}
+          checkpoint_every: {type: integer, minimum: 1}
+      figure_frames: {type: integer, minimum: 1}
   inference_time:
     type: object
     additionalProperties: false

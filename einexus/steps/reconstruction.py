@@ -1,0 +1,208 @@
+"""Event-to-video baselines as workflow steps: weights, training, reconstruction, E_I on the reconstructions.
+
+A baseline (E2VID+, HyperE2VID, FireNet) turns each test sequence's events into a video with one frame per
+image timestamp (``data.reconstructed``); the evaluation then treats a reconstructed frame as it treats a
+real one (``steps.evaluate``, method = the baseline's display name). Weights: FireNet's official file
+(downloaded), a user's official file, or trained here (E2VID+, HyperE2VID) on the training sequences'
+frames, which the synthetic source renders, as E2VID was trained on simulated data.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from einexus.data.download import RemoteFile, fetch
+from einexus.data.reconstructed import Reconstruction, write_reconstruction
+from einexus.data.sequence import Sequence, open_sequences
+from einexus.errors import DataError, EinexusError
+from einexus.evaluate.image_store import write_image_features
+from einexus.evaluate.reconstruction import reconstruction_metrics
+from einexus.features import DetectionConfig
+from einexus.io import atomic_path
+from einexus.models.reconstruction import (
+    RECONSTRUCTION_NAMES,
+    build_reconstructor,
+    load_reconstructor,
+    save_reconstructor,
+)
+from einexus.models.registry import load_image_extractor
+from einexus.provenance import provenance
+from einexus.reconstruct import reconstruct_sequence, sequence_events, sequence_voxels
+from einexus.report.figure_reconstructions import ReconstructionRow, plot_reconstructions
+from einexus.steps.evaluate import evenly_spaced, read_rpe_pairs, similarity_frames
+from einexus.tracking import job_run
+from einexus.train.reconstruction import ReconstructionParams, TrainingSequence, train_reconstructor
+
+FIRENET_FILE = "firenet/model.pth"  # its name under a mirror folder (download.mirror, $EINEXUS_MIRROR)
+TRAINABLE = ("e2vid_plus", "hypere2vid")  # FireNet is evaluated with its official weights only
+QUALITY_COLUMNS = ["method", "sequence", "weights", "mse", "ssim", "num_frames", "run_id"]
+
+
+def download_firenet_step(params: dict, out: Path) -> None:
+    """EVREAL's released FireNet from its upstream address (or the mirror), verified by sha256."""
+    cfg, download = params["baselines"]["firenet"], params["download"]
+    remote = RemoteFile(cfg["url"], FIRENET_FILE, cfg["sha256"])
+    fetch(remote, out, mirror=download["mirror"], retries=download["retries"])
+
+
+def reconstructed_features_step(
+    params: dict,
+    extractor_file: Path,
+    reconstructions: list[Path],
+    pairs: Path,
+    sequences: list[Path],
+    out: Path,
+    run_id: Path,
+) -> None:
+    """E_I on the reconstructed frames that stand for the event side: RPE's view 0 and the similarity frames.
+
+    Every reconstruction must be of the same baseline and match its sequence's frame times.
+    """
+    name, teacher = load_image_extractor(extractor_file)
+    detection = DetectionConfig.from_params(params["evaluation"])
+    with contextlib.ExitStack() as stack:
+        seqs = open_sequences(stack, sequences)
+        recons = {}
+        for path in reconstructions:
+            stem = Path(path).stem
+            if stem not in seqs:
+                raise DataError(path, f"reconstructs {stem!r}, which is not among the test sequences")
+            recons[stem] = stack.enter_context(Reconstruction.open(path, seqs[stem].image_t))
+        methods = {r.method for r in recons.values()}
+        if len(methods) != 1 or set(recons) != set(seqs):
+            got = f"{sorted(methods)} of {sorted(recons)}"
+            expected = f"one baseline's reconstruction of each of {sorted(seqs)}"
+            raise DataError(reconstructions[0], f"expected {expected}, got {got}")
+        (method,) = methods
+        display = RECONSTRUCTION_NAMES[method]
+        sources = sorted({r.weights_source for r in recons.values()})
+        if len(sources) != 1:
+            raise DataError(reconstructions[0], f"the reconstructions come from different weights: {sources}")
+        table = read_rpe_pairs(Path(pairs), seqs)
+        frames = similarity_frames(params, seqs)
+        frames += [(str(s), int(i)) for s, i in zip(table["sequence"], table["image0_index"], strict=True)]
+        run_params = {
+            "extractor": name,
+            "method": display,
+            "weights_source": teacher.weights_source,
+            "reconstruction_source": sources[0],
+            **params,
+        }
+        tags = {"rule": "reconstructed_features", **provenance(params, params.get("seed"))}
+        with job_run("evaluate", f"reconstructed_features/{name}/{method}", run_params, tags, run_id) as run:
+            count = write_image_features(
+                Path(out), teacher, recons, frames, detection, teacher.weights_source, (display, sources[0])
+            )
+            run.log_metrics({"num_frames": count})
+
+
+def _training_sequences(paths: list[Path], num_bins: int, normalize: bool) -> list[TrainingSequence]:
+    """Every training sequence's voxel grids between consecutive frames, with its frames as ground truth."""
+    out = []
+    with contextlib.ExitStack() as stack:
+        for seq in open_sequences(stack, paths).values():
+            voxels = sequence_voxels(
+                sequence_events(seq), seq.image_t, num_bins, seq.height, seq.width, normalize
+            )
+            frames = np.stack([seq.image(i) for i in range(len(seq.image_t))])
+            out.append(TrainingSequence(voxels, frames))
+    return out
+
+
+def train_reconstruction_step(
+    params: dict, method: str, sequences: list[Path], out: Path, run_id: Path
+) -> None:
+    """Train E2VID+ or HyperE2VID (``train.reconstruction``); resumes from ``<out>.ckpt``."""
+    cfg = params["baselines"]
+    if method not in TRAINABLE:
+        raise EinexusError(f"{method!r} has no training rule; trainable: {', '.join(TRAINABLE)}")
+    train = cfg["training"]
+    seed = params["seed"]
+    torch.manual_seed(seed)
+    model = build_reconstructor(method)
+    if cfg["num_bins"] != model.num_bins:
+        raise EinexusError(f"baselines.num_bins is {cfg['num_bins']}, but {method} takes {model.num_bins}")
+    train_params = ReconstructionParams(
+        steps=train["steps"],
+        batch=train["batch"],
+        window=train["sequence_length"],
+        lr=train["lr"],
+        crop=train["crop"],
+        loss="l1",
+        temporal_weight=train["temporal_weight"],
+        checkpoint_every=train["checkpoint_every"],
+    )
+    source = f"trained:einexus {model.display_name}, {train['steps']} steps, seed {seed}"
+    run_params = {"method": method, "weights_source": source, "threads": torch.get_num_threads(), **params}
+    tags = {"rule": "train_reconstruction", **provenance(params, seed)}
+    checkpoint = out.with_name(out.name + ".ckpt")
+    data = _training_sequences(sequences, model.num_bins, model.normalize_voxels)
+    with job_run("baselines", f"train/{method}", run_params, tags, run_id) as run:
+        final = train_reconstructor(
+            model, data, train_params, seed, checkpoint, {"method": method}, run.log_steps
+        )
+        run.log_metrics({f"final_{k}": v for k, v in final.items()}, train_params.steps)
+        save_reconstructor(out, model, source)
+        checkpoint.unlink(missing_ok=True)
+
+
+def reconstruct_step(
+    params: dict, method: str, weights: Path, sequence: Path, out: Path, run_id: Path
+) -> None:
+    """Reconstruct one sequence (``einexus.reconstruct``); its MSE and SSIM against the frames to MLflow."""
+    model, source = load_reconstructor(method, weights)
+    run_params = {"method": method, "weights_source": source, "sequence": Path(sequence).stem, **params}
+    tags = {"rule": "reconstruct", **provenance(params, params.get("seed"))}
+    with Sequence.open(sequence) as seq:
+        with job_run("baselines", f"reconstruct/{method}/{seq.name}", run_params, tags, run_id) as run:
+            frames, t = reconstruct_sequence(model, seq, as_uint8=True)
+            truth = np.stack([seq.image(i) for i in range(len(t))])
+            quality = reconstruction_metrics(frames, truth)
+            run.log_steps([(i, {k: float(v[i]) for k, v in quality.items()}) for i in range(len(t))])
+            summary = {k: float(np.mean(v)) for k, v in quality.items()}
+            run.log_metrics({f"mean_{k}": v for k, v in summary.items()})
+            write_reconstruction(out, frames, t, method, source, seq.name, summary, run.run_id)
+
+
+def figure_reconstructions_step(
+    params: dict, reconstructions: list[Path], sequences: list[Path], out: Path, table: Path
+) -> None:
+    """Ground truth beside every baseline's reconstruction on ``figure_frames`` frames of each test sequence,
+    and the table of their recorded quality (``table``: one row per baseline and sequence)."""
+    count = int(params["baselines"]["figure_frames"])
+    rows, quality = [], []
+    with contextlib.ExitStack() as stack:
+        seqs = open_sequences(stack, sequences)
+        by_sequence: dict[str, list[Reconstruction]] = {name: [] for name in seqs}
+        for path in reconstructions:
+            name = Path(path).stem
+            if name not in seqs:
+                raise DataError(path, f"reconstructs {name!r}, which is not among the test sequences")
+            rec = stack.enter_context(Reconstruction.open(path, seqs[name].image_t))
+            by_sequence[name].append(rec)
+            recorded = rec.quality
+            if not rec.run_id or set(recorded) != {"mse", "ssim"}:
+                raise DataError(path, "holds no recorded quality (rerun its reconstruct rule)")
+            quality.append(
+                {
+                    "method": RECONSTRUCTION_NAMES[rec.method],
+                    "sequence": name,
+                    "weights": rec.weights_source,
+                    **recorded,
+                    "num_frames": len(rec.image_t),
+                    "run_id": rec.run_id,
+                }
+            )
+        for name, seq in seqs.items():
+            half = len(seq.image_t) // 2  # the second half: the networks have seen events for a while
+            for index in half + evenly_spaced(len(seq.image_t) - half, count):
+                panels = [(RECONSTRUCTION_NAMES[r.method], r.image(int(index))) for r in by_sequence[name]]
+                rows.append(ReconstructionRow(f"{name} frame {index}", seq.image(int(index)), panels))
+    plot_reconstructions(rows, Path(out))
+    with atomic_path(Path(table)) as tmp:
+        pd.DataFrame(quality, columns=QUALITY_COLUMNS).to_csv(tmp, index=False)
