@@ -266,6 +266,8 @@ inference_time:
   num_pairs: 10
   warmup: 3
   repeats: 10
+  # the extractor each event-to-video baseline is timed with (the paper's pairs; FireNet is not in it)
+  baselines: {e2vid_plus: superpoint, hypere2vid: silk, firenet: superpoint}
 
 presets:
   smoke:

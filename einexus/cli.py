@@ -294,8 +294,13 @@ def _cmd_figure_nms_topk(args: argparse.Namespace) -> None:
 
 
 def _cmd_inference_time(args: argparse.Namespace) -> None:
-    from einexus.steps.inference_time import inference_time_step
+    from einexus.steps.inference_time import BaselineFiles, inference_time_step
 
+    lists = (
+        args.baselines, args.baseline_weights, args.baseline_extractor_files, args.baseline_matcher_files
+    )
+    if len({len(values) for values in lists}) != 1:
+        raise EinexusError("inference-time: give one weights, extractor and LightGlue file per baseline")
     inference_time_step(
         _params(args.params),
         args.extractor_files,
@@ -306,6 +311,7 @@ def _cmd_inference_time(args: argparse.Namespace) -> None:
         args.out,
         args.markdown,
         args.run_id,
+        [BaselineFiles(*files) for files in zip(*lists, strict=True)],
     )
 
 
@@ -605,6 +611,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--extractor-files", type=Path, nargs="+", required=True)
     p.add_argument("--students", type=Path, nargs="+", required=True, help="one per extractor file")
     p.add_argument("--matcher-files", type=Path, nargs="+", required=True, help="each student's LightGlue")
+    p.add_argument("--baselines", nargs="*", default=[], choices=BASELINE_CHOICES, help="baselines to time")
+    p.add_argument("--baseline-weights", type=Path, nargs="*", default=[], help="one per baseline")
+    p.add_argument("--baseline-extractor-files", type=Path, nargs="*", default=[], help="one per baseline")
+    p.add_argument("--baseline-matcher-files", type=Path, nargs="*", default=[], help="Image-Image LightGlue")
     p.add_argument("--pairs", type=Path, required=True)
     p.add_argument("--sequences", type=Path, nargs="+", required=True)
     p.add_argument("--out", type=Path, required=True)

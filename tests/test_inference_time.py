@@ -35,15 +35,21 @@ def _row(extractor: str, matcher: str, ms: float) -> dict:
 
 
 def test_table_puts_the_papers_figures_beside_ours_and_names_untimed_baselines() -> None:
-    table = inference_table([_row("superpoint", "MNN", 2.0), _row("disk", "MNN", 5.0)], "run1")
+    rows = [_row("superpoint", "MNN", 2.0), _row("disk", "MNN", 5.0)]
+    rows.append(_row("superpoint", "MNN", 3.0) | {"method": "HyperE2VID", "student_source": "net"})
+    not_timed = {"E2VID+": "no weights", "FireNet": "no weights"}
+    table = inference_table(rows, "run1", not_timed)
     ours = table[table["method"] == "Ours"].set_index("model")
     assert ours.loc["SP+MNN", "total_ms"] == 6.0
     assert ours.loc["SP+MNN", "extractor_ms_paper"] == 19.1 and ours.loc["SP+MNN", "matcher_ms_paper"] == 36.5
     assert math.isnan(ours.loc["DISK+MNN", "extractor_ms_paper"])  # not in the paper
-    baselines = table[table["method"] != "Ours"]
+    timed = table[table["method"] == "HyperE2VID"].iloc[0]
+    assert timed["total_ms"] == 9.0 and timed["weights"] == "teacher t; reconstruction net"
+    untimed = table[table["method"].isin(not_timed)]
     # E2VID+ has a paper row for SP+MNN only; FireNet is not in the paper but is listed as not run
-    assert sorted(zip(baselines["method"], baselines["model"], strict=True)) == [
+    assert sorted(zip(untimed["method"], untimed["model"], strict=True)) == [
         ("E2VID+", "SP+MNN"), ("FireNet", "DISK+MNN"), ("FireNet", "SP+MNN"),
     ]  # fmt: skip
-    e2vid = baselines[baselines["method"] == "E2VID+"].iloc[0]
+    e2vid = untimed[untimed["method"] == "E2VID+"].iloc[0]
     assert e2vid["data_processing_ms_paper"] == 10.9 and math.isnan(e2vid["data_processing_ms"])
+    assert e2vid["weights"] == "not run: no weights"

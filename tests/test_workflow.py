@@ -180,11 +180,14 @@ def test_inference_time_table_times_every_pipeline_and_labels_the_baselines(smok
     assert timed["weights"].str.contains("student trained:einexus LFD").all()
     sp_mnn = timed[timed["model"] == "SP+MNN"].iloc[0]
     assert sp_mnn["data_processing_ms_paper"] == 46.0  # the paper's A800 figure beside ours
-    baselines = table[table["method"] != "Ours"]
-    assert set(baselines["method"]) == {"E2VID+", "HyperE2VID", "FireNet"}
-    assert baselines[stages].isna().all().all() and baselines["weights"].str.startswith("not run:").all()
+    ran = ~table["weights"].str.startswith("not run:")  # FireNet, where its weights are missing
+    baselines = table[(table["method"] != "Ours") & ran].set_index("method")
+    assert sorted(baselines.index.unique()) == sorted(BASELINES)  # the smoke preset's, each with SP
+    assert sorted(baselines["model"]) == sorted(f"SP+{m}" for _ in BASELINES for m in ("MNN", "LG"))
+    assert (baselines[stages] > 0).all().all()
+    assert baselines.loc["E2VID+", "weights"].str.contains("reconstruction trained:einexus E2VID+").all()
     run_id = (smoke_run / "results/table_inference_time.csv.run_id").read_text().strip()
-    assert set(timed["run_id"]) == {run_id}
+    assert set(table["run_id"]) == {run_id}
 
 
 def test_nms_topk_sweep_agrees_with_the_evaluation_at_its_own_setting(smoke_run):

@@ -1,8 +1,8 @@
 """``results/table_inference_time.{csv,md}``: measured per-pair latency beside the paper's A800 figures.
 
 Rows are keyed as the paper keys them, by method and model (``SP+MNN``, ``SiLK+LG``, ...); a reproduced
-cell reads ``ours (paper)`` where the paper has that row. The event-to-video baselines are rows that say
-why they were not timed, with the paper's figures beside them.
+cell reads ``ours (paper)`` where the paper has that row. An event-to-video baseline that could not be
+timed (no weights) is a row per model that says why, with the paper's figures beside it.
 """
 
 from __future__ import annotations
@@ -20,11 +20,6 @@ from einexus.report.tables import PAPER_SUFFIX, markdown_table, write_csv
 
 STAGES = ("data_processing_ms", "extractor_ms", "matcher_ms")
 SHORT_NAMES = {"superpoint": "SP", "silk": "SiLK", "disk": "DISK"}  # the paper's model column
-NOT_TIMED = {
-    "E2VID+": "event-to-video reconstruction is not implemented in this version",
-    "HyperE2VID": "event-to-video reconstruction is not implemented in this version",
-    "FireNet": "event-to-video reconstruction is not implemented in this version",
-}
 
 
 def model_name(extractor: str, matcher: str) -> str:
@@ -42,8 +37,17 @@ def _paper_values(paper: dict, method: str, model: str) -> dict[str, float]:
     return {s + PAPER_SUFFIX: float(row.get(s, math.nan)) for s in STAGES}
 
 
-def inference_table(rows: list[dict[str, Any]], run_id: str) -> pd.DataFrame:
-    """The table: one row per timed pipeline, then one per baseline that was not timed."""
+def _weights(r: dict[str, Any]) -> str:
+    event_side = "student" if r["method"] == "Ours" else "reconstruction"
+    text = f"teacher {r['teacher_source']}; {event_side} {r['student_source']}"
+    return text + (f"; matcher {r['matcher_source']}" if r["matcher_source"] else "")
+
+
+def inference_table(
+    rows: list[dict[str, Any]], run_id: str, not_timed: dict[str, str] | None = None
+) -> pd.DataFrame:
+    """The table: one row per timed pipeline, then one per baseline of ``not_timed`` (method -> reason)
+    and model where the paper has that row (FireNet, not in the paper: every timed model)."""
     paper = _paper()
     out = []
     for r in rows:
@@ -60,13 +64,12 @@ def inference_table(rows: list[dict[str, Any]], run_id: str) -> pd.DataFrame:
                 "total_ms": total,
                 "device": r["device"],
                 "num_pairs": r["num_pairs"],
-                "weights": f"teacher {r['teacher_source']}; student {r['student_source']}"
-                + (f"; matcher {r['matcher_source']}" if r["matcher_source"] else ""),
+                "weights": _weights(r),
                 "run_id": run_id,
             }
         )
     timed_models = list(dict.fromkeys(row["model"] for row in out))
-    for method, reason in NOT_TIMED.items():
+    for method, reason in (not_timed or {}).items():
         for model in timed_models:
             values = _paper_values(paper, method, model)
             if method == "FireNet" or any(not math.isnan(v) for v in values.values()):
@@ -77,9 +80,15 @@ def inference_table(rows: list[dict[str, Any]], run_id: str) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def write_inference_table(rows: list[dict[str, Any]], out: Path, markdown: Path, run_id: str) -> pd.DataFrame:
+def write_inference_table(
+    rows: list[dict[str, Any]],
+    out: Path,
+    markdown: Path,
+    run_id: str,
+    not_timed: dict[str, str] | None = None,
+) -> pd.DataFrame:
     """Write the CSV and its Markdown rendering atomically."""
-    df = inference_table(rows, run_id)
+    df = inference_table(rows, run_id, not_timed)
     write_csv(df, out)
     devices = ", ".join(sorted({str(d) for d in df["device"].dropna()}))
     text = (
@@ -87,8 +96,9 @@ def write_inference_table(rows: list[dict[str, Any]], out: Path, markdown: Path,
         f"Measured here on {devices}: the median over all timed pairs and repeats (MLflow run `{run_id}`). "
         "Cells read `reproduced (paper)`; the paper's figures are from an NVIDIA A800 GPU, so compare them "
         "only on a GPU. Data processing = reading the window's events, the event representation and the "
-        "event mask; extractor = E_E on the events plus E_I on the frame, with detection; matcher = MNN "
-        "or LightGlue.\n\n" + markdown_table(df)
+        "event mask (a baseline: the 5-bin voxel grid of the events since the previous frame); extractor = "
+        "E_E on the events (a baseline: one recurrent step of its network, then E_I on the reconstruction) "
+        "plus E_I on the frame, with detection; matcher = MNN or LightGlue.\n\n" + markdown_table(df)
     )
     write_text_atomic(markdown, text)
     return df

@@ -8,6 +8,11 @@ The three stages of one pair:
   and descriptor sampling;
 * ``matcher_ms``: MNN (dual-softmax check) or LightGlue on the two feature sets.
 
+An event-to-video baseline is timed the same way, with the extractor the paper pairs it with
+(``inference_time.baselines``) and the Image-Image LightGlue: data processing is the 5-bin voxel grid of the
+events since the previous frame; extractor is one recurrent step of the network (from the state that the
+previous frame left) and E_I on its reconstruction, plus E_I on the other frame.
+
 Each stage is called ``warmup`` times, then timed ``repeats`` times per pair (CUDA synchronised when the
 models run there), and the table reports the median over all pairs and repeats. The models run on
 ``extractors.device``; MNN runs where evaluation runs it, on the CPU.
@@ -43,9 +48,11 @@ from einexus.features import (
     window_mask,
 )
 from einexus.models.lightglue import LightGlueMatcher
+from einexus.models.reconstruction import RECONSTRUCTION_NAMES, Reconstructor, load_reconstructor
 from einexus.provenance import provenance
+from einexus.reconstruct import to_uint8, window_voxel
 from einexus.report.inference_time import STAGES, write_inference_table
-from einexus.steps.evaluate import OURS, JobModels, evenly, image_size_of, read_rpe_pairs
+from einexus.steps.evaluate import IMAGE_IMAGE, OURS, JobModels, evenly, image_size_of, read_rpe_pairs
 from einexus.tracking import job_run
 
 T = TypeVar("T")
@@ -111,30 +118,79 @@ def pair_latency(
     return dict(zip(STAGES, (data_ms, extractor_ms, matcher_ms), strict=True))
 
 
+def baseline_pair_latency(
+    models: JobModels,
+    network: Reconstructor,
+    seq: Sequence,
+    image0_index: int,
+    image1_index: int,
+    detection: DetectionConfig,
+    timing: Timing,
+) -> dict[str, list[float]]:
+    """The three stages of one pair for a reconstruction baseline (``module docstring``), in ms."""
+    h, w = seq.height, seq.width
+    device = next(network.parameters()).device
+    times = seq.image_t
+
+    def voxels(index: int) -> torch.Tensor:
+        ev = seq.events_between(float(times[max(index - 1, 0)]), float(times[index]))
+        grid = window_voxel((ev.x, ev.y, ev.t, ev.p), network.num_bins, h, w, network.normalize_voxels)
+        return torch.from_numpy(grid)[None].to(device)
+
+    with torch.no_grad():
+        _, state = network(voxels(max(image0_index - 1, 0)), None)  # the state the previous frame left
+    data_ms, batch = timing.measure(lambda: voxels(image0_index))
+    frame = seq.image(image1_index)
+
+    def extract() -> tuple[Features, Features]:
+        with torch.no_grad():
+            image, _ = network(batch, state)
+        reconstruction = to_uint8(image[0, 0].cpu().numpy())
+        return image_features(models.teacher, reconstruction, detection), image_features(
+            models.teacher, frame, detection
+        )
+
+    extractor_ms, (f0, f1) = timing.measure(extract)
+    matcher_ms, _ = timing.measure(lambda: models.matcher.match(f0, f1))
+    return dict(zip(STAGES, (data_ms, extractor_ms, matcher_ms), strict=True))
+
+
 def pipeline_row(
     models: JobModels,
     seqs: dict[str, Sequence],
     pairs: pd.DataFrame,
     detection: DetectionConfig,
     timing: Timing,
+    network: Reconstructor | None = None,
 ) -> dict[str, Any]:
-    """One table row: the median of each stage over all pairs and repeats, and what was timed."""
+    """One table row: the median of each stage over all pairs and repeats, and what was timed.
+
+    ``network``: time that reconstruction baseline (``models`` then hold its E_I and matcher), not Ours.
+    """
     times: dict[str, list[float]] = {s: [] for s in STAGES}
     for rec in pairs.to_dict("records"):
-        one = pair_latency(
-            models, seqs[rec["sequence"]], float(rec["event_t"]), int(rec["image1_index"]), detection, timing
-        )
+        seq, image1 = seqs[rec["sequence"]], int(rec["image1_index"])
+        if network is None:
+            one = pair_latency(models, seq, float(rec["event_t"]), image1, detection, timing)
+        else:
+            one = baseline_pair_latency(
+                models, network, seq, int(rec["image0_index"]), image1, detection, timing
+            )
         for stage, values in one.items():
             times[stage].extend(values)
-    assert models.info is not None
     matcher_source = "" if models.matcher_info is None else models.matcher_info.matcher_source
+    if network is None:
+        assert models.info is not None
+        method, event_source = OURS, models.info.student_source
+    else:
+        method, event_source = RECONSTRUCTION_NAMES[network.name], network.weights_source
     return {
-        "method": OURS,
+        "method": method,
         "extractor": models.extractor,
         "matcher": models.matcher.name,
         **{stage: statistics.median(values) for stage, values in times.items()},
         "teacher_source": models.teacher.weights_source,
-        "student_source": models.info.student_source,
+        "student_source": event_source,
         "matcher_source": matcher_source,
     }
 
@@ -149,8 +205,19 @@ def _to_device(models: JobModels, device: torch.device) -> JobModels:
 
 
 def _slug(row: dict[str, Any]) -> str:
-    """An MLflow-safe metric prefix for a row, e.g. ``superpoint_lg_f_s``."""
-    return re.sub(r"[^a-z0-9]+", "_", f"{row['extractor']} {row['matcher']}".lower()).strip("_")
+    """An MLflow-safe metric prefix for a row, e.g. ``superpoint_lg_f_s`` (``e2vid_superpoint_mnn``)."""
+    method = "" if row["method"] == OURS else row["method"]
+    return re.sub(r"[^a-z0-9]+", "_", f"{method} {row['extractor']} {row['matcher']}".lower()).strip("_")
+
+
+@dataclass(frozen=True)
+class BaselineFiles:
+    """What one baseline is timed with: its network's weights, E_I and the Image-Image LightGlue."""
+
+    method: str
+    weights: Path
+    extractor_file: Path
+    matcher_file: Path
 
 
 def inference_time_step(
@@ -163,8 +230,11 @@ def inference_time_step(
     out: Path,
     markdown: Path,
     run_id: Path,
+    baselines: list[BaselineFiles] = (),
 ) -> None:
-    """Time Ours with MNN and with LightGlue for each (extractor, student, LightGlue) triple."""
+    """Time Ours with MNN and with LightGlue for each (extractor, student, LightGlue) triple, and each
+    baseline of ``baselines`` with MNN and the Image-Image LightGlue; the configured baselines without
+    files are rows that say they were not run."""
     if not len(extractor_files) == len(student_files) == len(matcher_files) > 0:
         raise EinexusError(
             "inference-time: give one student and one LightGlue file per extractor file, got "
@@ -202,5 +272,24 @@ def inference_time_step(
                     row = pipeline_row(_to_device(models, device), seqs, table, detection, timing)
                     rows.append(row | {"device": device_label(device), "num_pairs": len(table)})
                     run.log_metrics({f"{_slug(row)}_{s}": row[s] for s in STAGES})
-            write_inference_table(rows, out, markdown, run.run_id)
+            for files in baselines:
+                network, _ = load_reconstructor(files.method, files.weights)
+                network.to(device)
+                with_lightglue = JobModels.load(
+                    evaluation, "rpe", IMAGE_IMAGE, files.extractor_file, None, files.matcher_file, size
+                )
+                with_mnn = dataclasses.replace(
+                    with_lightglue, matcher=MatcherConfig.from_params(evaluation), matcher_info=None
+                )
+                for models in (with_mnn, with_lightglue):
+                    row = pipeline_row(_to_device(models, device), seqs, table, detection, timing, network)
+                    rows.append(row | {"device": device_label(device), "num_pairs": len(table)})
+                    run.log_metrics({f"{_slug(row)}_{s}": row[s] for s in STAGES})
+            timed = {f.method for f in baselines}
+            not_timed = {
+                RECONSTRUCTION_NAMES[b]: f"no {RECONSTRUCTION_NAMES[b]} weights (baselines.weights.{b})"
+                for b in params["baselines"]["methods"]
+                if b not in timed
+            }
+            write_inference_table(rows, out, markdown, run.run_id, not_timed)
             run.log_artifact(out)

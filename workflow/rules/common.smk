@@ -203,6 +203,7 @@ def reconstruction_weights(baseline):
 
 RUN_BASELINES = [b for b in BASE["methods"] if BASE["weights"][b] or b in TRAINABLE_BASELINES]
 SKIPPED_BASELINES = [b for b in BASE["methods"] if b not in RUN_BASELINES]
+TIMED_WITH = CFG["inference_time"]["baselines"]  # the extractor each baseline's latency is measured with
 
 
 def reconstructed(baseline, sequence):

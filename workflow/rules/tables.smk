@@ -93,6 +93,9 @@ rule table_inference_time:
         models=[image_extractor(e) for e in EXTRACTORS],
         students=[student(e, MAIN_STUDENT) for e in EXTRACTORS],
         matchers=[matcher(e, f"ours-{MAIN_STUDENT}", "scratch") for e in EXTRACTORS],
+        baseline_weights=[reconstruction_weights(b) for b in RUN_BASELINES],
+        baseline_models=[image_extractor(TIMED_WITH[b]) for b in RUN_BASELINES],
+        baseline_matchers=[matcher(TIMED_WITH[b], "image-image", "scratch") for b in RUN_BASELINES],
         pairs=MVSEC_PAIRS,
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
@@ -100,7 +103,8 @@ rule table_inference_time:
         markdown="results/table_inference_time.md",
         run_id="results/table_inference_time.csv.run_id",
     params:
-        cfg=lambda w: params_json("evaluation", "extractors", "inference_time"),
+        cfg=lambda w: params_json("evaluation", "extractors", "inference_time", "baselines"),
+        baselines=" ".join(RUN_BASELINES),
     log:
         "logs/tables/table_inference_time.log",
     benchmark:
@@ -108,6 +112,8 @@ rule table_inference_time:
     threads: 1
     shell:
         "einexus --threads {threads} inference-time --params {params.cfg:q} --extractor-files {input.models}"
-        " --students {input.students:q} --matcher-files {input.matchers:q} --pairs {input.pairs}"
+        " --students {input.students:q} --matcher-files {input.matchers:q} --baselines {params.baselines}"
+        " --baseline-weights {input.baseline_weights:q} --baseline-extractor-files {input.baseline_models}"
+        " --baseline-matcher-files {input.baseline_matchers:q} --pairs {input.pairs}"
         " --sequences {input.sequences} --out {output.csv} --markdown {output.markdown}"
         " --run-id {output.run_id} &> {log}"

@@ -442,8 +442,16 @@ properties:
   inference_time:
     type: object
     additionalProperties: false
-    required: [num_pairs, warmup, repeats]
+    required: [num_pairs, warmup, repeats, baselines]
     properties:
       num_pairs: {type: integer, minimum: 1}
       warmup: {type: integer, minimum: 0}
       repeats: {type: integer, minimum: 1}
+      baselines:
+        type: object
+        additionalProperties: false
+        required: [e2vid_plus, hypere2vid, firenet]
+        properties:
+          e2vid_plus: {type: string, enum: [superpoint, silk, disk]}
+          hypere2vid: {type: string, enum: [superpoint, silk, disk]}
+          firenet: {type: string, enum: [superpoint, silk, disk]}
