@@ -9,6 +9,7 @@ import threading
 from pathlib import Path
 
 import pytest
+import yaml
 
 from einexus.data.download import MIRROR_ENV, DownloadError, RemoteFile, fetch
 
@@ -126,3 +127,38 @@ def test_a_mirror_folder_stands_in_for_the_network(tmp_path, monkeypatch):
     with pytest.raises(DownloadError, match="the mirror .* has no other.zip"):
         fetch(RemoteFile("https://example.org/other.zip", "other.zip"), tmp_path / "ec" / "other.zip")
     assert not Path(tmp_path / "ec" / "other.zip").exists()
+
+
+def test_firenet_weights_download_from_their_upstream_path_verified_by_the_configs_sha256(
+    server, tmp_path, monkeypatch
+):
+    """The real released file, served where EVREAL publishes it; a dropped transfer resumes, the config's
+    sha256 verifies it, and the network loads it as the official FireNet. A mirror serves it offline."""
+    from conftest import ROOT, shared_file
+
+    from einexus.models.reconstruction import load_reconstructor
+    from einexus.steps.reconstruction import download_firenet_step
+
+    weights = shared_file("weights/firenet/model.pth")
+    monkeypatch.delenv(MIRROR_ENV, raising=False)
+    config = yaml.safe_load((ROOT / "config.yaml").read_text())
+    path = "ercanburak/EVREAL/raw/main/pretrained/FireNet/model.pth"
+    assert config["baselines"]["firenet"]["url"].endswith(path)
+    Handler.files[path] = weights.read_bytes()
+    Handler.drop_once = {path}
+    params = {
+        "baselines": {"firenet": {**config["baselines"]["firenet"], "url": f"{server}/{path}"}},
+        "download": {"mirror": None, "retries": 3},
+    }
+    download_firenet_step(params, tmp_path / "firenet.pth")
+    assert Handler.ranges_seen[1].startswith("bytes=")  # resumed
+    _, source = load_reconstructor("firenet", tmp_path / "firenet.pth")
+    assert source.startswith("official (EVREAL FireNet, sha256 a64af319")
+    offline = {**params, "download": {"mirror": str(weights.parents[1]), "retries": 1}}
+    offline["baselines"] = {"firenet": {**params["baselines"]["firenet"], "url": "http://127.0.0.1:9/model.pth"}}
+    download_firenet_step(offline, tmp_path / "from_mirror.pth")
+    assert (tmp_path / "from_mirror.pth").read_bytes() == weights.read_bytes()
+    Handler.files[path] = b"not the release"
+    with pytest.raises(DownloadError, match="does not match a64af319"):
+        download_firenet_step(params, tmp_path / "tampered.pth")
+    assert not (tmp_path / "tampered.pth").exists()
