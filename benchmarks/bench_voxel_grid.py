@@ -1,7 +1,7 @@
 """Time ``einexus.events.voxel_grid`` against the torch reference in the same run, single-threaded.
 
-Both run on one thread so the ratio compares algorithms, not core counts: the BLAS/OpenMP
-thread variables are set to 1 *before* numpy and torch are imported (numpy reads them at import),
+Both run on one thread so the ratio compares algorithms, not core counts: the BLAS/OpenMP/numba
+thread variables are set to 1 *before* numpy, numba and torch are imported (they read them at import),
 and ``torch.set_num_threads(1)`` is called. The voxel grid itself uses no BLAS; the variables only
 stop a threaded library from skewing either side.
 
@@ -10,9 +10,11 @@ Usage (from the repository root)::
     python benchmarks/bench_voxel_grid.py --events 1000000 --bins 16 --height 260 --width 346 --repeats 5
 
 Prints a table (implementation, median ms, ratio vs reference) with the published peers that are
-installed (tonic, evlib: ``pip install -e .[bench]``) and the floor of copying the input, and exits non-zero
-if ours and the reference disagree beyond ``--atol``. ``--sweep`` adds how both grow with the event count
-(10k to 10M) and the number of bins.
+installed (tonic, evlib: ``pip install -e .[bench]``) and the floor of copying the input, then the other
+einexus representations of the same events (event stack, time surface, event mask, count image), and exits
+non-zero if ours and the reference disagree beyond ``--atol``. ``--sweep`` adds how ours and the reference
+grow with the event count (10k to 10M) and the number of bins. On a shared machine, ``--rounds N`` times
+everything N times, interleaved, and keeps each one's best median; the header shows the load average.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import os
 
 _THREAD_VARIABLES = (
     "OMP_NUM_THREADS",
+    "NUMBA_NUM_THREADS",
     "OPENBLAS_NUM_THREADS",
     "MKL_NUM_THREADS",
     "NUMEXPR_NUM_THREADS",
@@ -42,7 +45,9 @@ import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.reference_voxel import reference_voxel_grid  # noqa: E402
-from einexus.events import voxel_grid  # noqa: E402
+from einexus.events import event_count_image, event_mask, event_stack, time_surface, voxel_grid  # noqa: E402
+
+Case = tuple[str, Callable[[], object]]
 
 
 def make_events(n: int, height: int, width: int, seed: int) -> tuple[np.ndarray, ...]:
@@ -55,7 +60,7 @@ def make_events(n: int, height: int, width: int, seed: int) -> tuple[np.ndarray,
     return x, y, t, p
 
 
-def median_ms(fn: Callable[[], np.ndarray], repeats: int) -> tuple[float, np.ndarray]:
+def median_ms(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
     """One warm-up call, then the median wall time of ``repeats`` calls, in milliseconds."""
     out = fn()
     times = []
@@ -66,15 +71,24 @@ def median_ms(fn: Callable[[], np.ndarray], repeats: int) -> tuple[float, np.nda
     return statistics.median(times) * 1e3, out
 
 
+def best_medians(cases: list[Case], repeats: int, rounds: int) -> list[tuple[str, float]]:
+    """Each case's best median over ``rounds`` interleaved rounds (load slows a round, never speeds it)."""
+    best = [float("inf")] * len(cases)
+    for _ in range(rounds):
+        for i, (_, fn) in enumerate(cases):
+            best[i] = min(best[i], median_ms(fn, repeats)[0])
+    return [(name, ms) for (name, _), ms in zip(cases, best, strict=True)]
+
+
 def peer_functions(
     x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray, bins: int, height: int, width: int
-) -> list[tuple[str, Callable[[], object]]]:
+) -> list[Case]:
     """The published peers that are installed (``pip install -e .[bench]``), each on its own input format.
 
     Both interpolate in time only (tonic) or return sparse contributions (evlib), so they are timed, not
     compared for equality; converting our arrays to their formats is done once, outside the timing.
     """
-    peers: list[tuple[str, Callable[[], object]]] = []
+    peers: list[Case] = []
     try:
         import tonic.functional as tonic_functional
     except ImportError:
@@ -108,9 +122,23 @@ def peer_functions(
     return peers
 
 
-def print_rows(rows: list[tuple[str, float]], baseline_ms: float) -> None:
+def other_representations(
+    x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray, bins: int, height: int, width: int
+) -> list[Case]:
+    """The other einexus tensors of the same events, at the bin count and sensor size of the voxel grid."""
+    return [
+        (f"event_stack ({bins} slices)", lambda: event_stack(x, y, t, p, bins, height, width)),
+        ("time_surface (2 channels)", lambda: time_surface(x, y, t, p, height, width)),
+        (f"time_surface ({bins} channels)", lambda: time_surface(x, y, t, p, height, width, num_bins=bins)),
+        ("event_mask", lambda: event_mask(x, y, height, width)),
+        ("event_mask (authors' quirk)", lambda: event_mask(x, y, height, width, authors_quirk=True)),
+        ("event_count_image", lambda: event_count_image(x, y, p, height, width)),
+    ]
+
+
+def print_rows(rows: list[tuple[str, float]], baseline_ms: float, baseline: str = "ref") -> None:
     width = max(len(name) for name, _ in rows)
-    print(f"{'implementation':<{width}}  {'median ms':>10}  {'ratio vs ref':>12}")
+    print(f"{'implementation':<{width}}  {'median ms':>10}  {'ratio vs ' + baseline:>12}")
     for name, ms in rows:
         print(f"{name:<{width}}  {ms:>10.1f}  {ms / baseline_ms:>12.3f}")
 
@@ -123,8 +151,11 @@ def sweep(args: argparse.Namespace) -> None:
     for n, bins in settings:
         x, y, t, p = make_events(n, args.height, args.width, args.seed)
         shape = (bins, args.height, args.width)
-        ours_ms, _ = median_ms(lambda: voxel_grid(x, y, t, p, *shape), args.repeats)  # noqa: B023
-        ref_ms, _ = median_ms(lambda: reference_voxel_grid(x, y, t, p, *shape), args.repeats)  # noqa: B023
+        cases: list[Case] = [
+            ("ours", lambda: voxel_grid(x, y, t, p, *shape)),  # noqa: B023
+            ("reference", lambda: reference_voxel_grid(x, y, t, p, *shape)),  # noqa: B023
+        ]
+        (_, ours_ms), (_, ref_ms) = best_medians(cases, args.repeats, args.rounds)
         print(f"{n:>10}  {bins:>4}  {ours_ms:>9.1f}  {ref_ms:>12.1f}  {ours_ms / ref_ms:>6.3f}")
 
 
@@ -135,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--height", type=int, default=260)
     parser.add_argument("--width", type=int, default=346)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=1, help="repeat all, interleaved; keep best medians")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--atol", type=float, default=1e-4)
     parser.add_argument("--no-normalize", dest="normalize", action="store_false")
@@ -144,27 +176,33 @@ def main(argv: list[str] | None = None) -> int:
 
     x, y, t, p = make_events(args.events, args.height, args.width, args.seed)
     shape = (args.bins, args.height, args.width)
-    ref_ms, ref = median_ms(
-        lambda: reference_voxel_grid(x, y, t, p, *shape, normalize=args.normalize), args.repeats
-    )
-    ours_ms, ours = median_ms(lambda: voxel_grid(x, y, t, p, *shape, normalize=args.normalize), args.repeats)
+    ref = reference_voxel_grid(x, y, t, p, *shape, normalize=args.normalize)
+    ours = voxel_grid(x, y, t, p, *shape, normalize=args.normalize)
     agree = bool(np.allclose(ours, ref, rtol=0, atol=args.atol))
     max_diff = float(np.abs(ours.astype(np.float64) - ref).max())
-    floor_ms, _ = median_ms(lambda: [a.copy() for a in (x, y, t, p)], args.repeats)
 
     print(
         f"voxel grid: {args.events} events -> {args.bins}x{args.height}x{args.width}, "
-        f"normalize={args.normalize}, median of {args.repeats} after 1 warm-up, 1 thread "
+        f"normalize={args.normalize}, median of {args.repeats} after 1 warm-up, best of {args.rounds} "
+        f"round(s), 1 thread, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs "
         f"(numpy {np.__version__}, torch {torch.__version__}, {platform.processor() or platform.machine()})"
     )
-    rows = [
-        ("reference (torch index_put_, 8 corners)", ref_ms),
-        ("einexus.events.voxel_grid (numba)", ours_ms),
-        *((name, median_ms(fn, args.repeats)[0]) for name, fn in peer_functions(x, y, t, p, *shape)),
-        ("copy of the input arrays (floor)", floor_ms),
+    norm = args.normalize
+    cases: list[Case] = [
+        (
+            "reference (torch index_put_, 8 corners)",
+            lambda: reference_voxel_grid(x, y, t, p, *shape, normalize=norm),
+        ),
+        ("einexus.events.voxel_grid (numba)", lambda: voxel_grid(x, y, t, p, *shape, normalize=norm)),
+        *peer_functions(x, y, t, p, *shape),
+        ("copy of the input arrays (floor)", lambda: [a.copy() for a in (x, y, t, p)]),
     ]
-    print_rows(rows, ref_ms)
+    others = other_representations(x, y, t, p, *shape)
+    rows = best_medians(cases + others, args.repeats, args.rounds)
+    print_rows(rows[: len(cases)], rows[0][1])
     print(f"outputs agree (atol={args.atol:g}): {agree}; max |diff| = {max_diff:.2e}")
+    print(f"\nother einexus representations of the same {args.events} events:")
+    print_rows(rows[len(cases) :], rows[1][1], baseline="voxel")
     if args.sweep:
         sweep(args)
     return 0 if agree else 1

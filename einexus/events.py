@@ -1,7 +1,7 @@
 """Event representations: turn a window of events into dense tensors a network can take.
 
-Every function is vectorised numpy, or (the voxel grid's trilinear scatter) one compiled numba pass: no
-Python loop over events, so a 1M-event window costs milliseconds to tens of milliseconds, not seconds.
+Every function is vectorised numpy, or (the voxel grid) compiled numba passes: no Python loop over
+events, so a 1M-event window costs milliseconds, not seconds.
 
 Conventions shared by all functions:
 
@@ -151,7 +151,7 @@ def voxel_grid(
     sub-bin timing that nearest-neighbour binning throws away. ``num_bins == 1`` or ``t0 == t1``
     puts all time weight on bin 0. ``t_range`` only sets the normalisation; an event outside it
     keeps whatever part of its weight still lands on a bin. Events need not be time-sorted
-    (sorted input, the normal case, is just more cache-friendly).
+    (sorted input, the normal case, is faster: see ``_splat_trilinear``).
 
     With ``normalize``, the non-zero cells are shifted to mean 0 and scaled to std 1 (unbiased
     std, as ``torch.std`` in the authors' code); empty cells stay 0. If the std is 0 or undefined
@@ -160,103 +160,186 @@ def voxel_grid(
     _check_shape(num_bins, height, width)
     xa, ya, ta, pa = _events(x, y, t, p)
     assert ta is not None and pa is not None
-    grid = np.zeros((num_bins, height, width), dtype=np.float32)
     if xa.size == 0:
-        return grid
+        return np.zeros((num_bins, height, width), dtype=np.float32)
 
     t0, t1 = _window(ta, t_range)
-    if num_bins == 1 or t1 <= t0:
-        tn = np.zeros(ta.shape, dtype=np.float64)
-    else:  # this order maps t0 -> 0 and t1 -> num_bins - 1 exactly: no stray 1e-16 weights
-        tn = np.subtract(ta, t0)
-        tn /= t1 - t0
-        tn *= num_bins - 1
-
-    # Keep events with at least one corner on the grid: floor(x) in [-1, W-1] etc. Done on floats
-    # so NaNs drop out too; skipped when the extrema show every event is in (the usual case).
-    masks = [
-        m for m in (_in_range(xa, width), _in_range(ya, height), _in_range(tn, num_bins)) if m is not None
-    ]
-    if masks:
-        keep = np.logical_and.reduce(masks)
-        xa, ya, tn, pa = xa[keep], ya[keep], tn[keep], pa[keep]
-        if xa.size == 0:
-            return grid
-
-    # The grid is padded by one cell on every side (one slab before and after in time), so corners at -1
-    # or at W/H/num_bins land in padding instead of needing eight bounds checks; it is cropped below.
-    hp, wp = height + 2, width + 2
-    slab = hp * wp
-    acc = np.zeros((num_bins + 2) * slab, dtype=np.float64)
-    _splat_trilinear(acc, xa, ya, tn, pa.astype(np.float64, copy=False), wp, slab, num_bins > 1)
-    grid[...] = acc.reshape(num_bins + 2, hp, wp)[1:-1, 1:-1, 1:-1]
-
+    timed = not (num_bins == 1 or t1 <= t0)  # written so that a NaN window drops the events
+    grid = np.empty((num_bins, height, width), dtype=np.float32)  # every cell is written by _emit_slabs
+    ring = np.zeros((2, height + 2, width + 2), dtype=np.float64)  # enough for time-sorted input
+    done, stats = _splat_trilinear(grid, ring, xa, ya, ta, pa, t0, t1 - t0, timed)
+    if not done:  # out of time order: start again with a slot for each of the num_bins + 2 slabs
+        ring = np.zeros((1 << (num_bins + 1).bit_length(), height + 2, width + 2), dtype=np.float64)
+        done, stats = _splat_trilinear(grid, ring, xa, ya, ta, pa, t0, t1 - t0, timed)
     if normalize:
-        _normalize_nonzero(grid)
+        _normalize_nonzero(grid, stats)
     return grid
 
 
-def _in_range(v: np.ndarray, hi: int) -> np.ndarray | None:
-    """Mask of ``-1 <= v < hi`` (a corner can still land on the grid), or None if all are in."""
-    if v.min() >= -1 and v.max() < hi:
-        return None
-    return (v >= -1) & (v < hi)
+_BLOCK = 256  # events per block in _splat_trilinear: their corners (8 weights, 3 indices: 22 kB) stay in L1
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _splat_trilinear(
+    grid: np.ndarray,
+    ring: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    t: np.ndarray,
+    p: np.ndarray,
+    t0: float,
+    span: float,
+    timed: bool,
+) -> tuple[bool, np.ndarray]:  # pragma: no cover - compiled; covered through voxel_grid
+    """Add each event's 8 trilinear corners, in float64, then write ``grid``; False if ``ring`` is too short.
+
+    Accumulation is float64 (many small weights on one cell lose ~1e-5 in float32), but a float64 grid of
+    346x260x16 is 12 MB, far more than a core's 2 MB L2 cache, and fetching it bounded the scattered adds.
+    So the sums go into ``ring``: ``slots`` padded slabs of ``(H + 2, W + 2)`` cells, slab ``s`` (bin
+    ``s - 1``; slabs 0 and ``num_bins + 1`` and the border are padding that catches the dropped corners
+    without bounds checks) in slot ``s % slots`` (``slots`` is a power of two, so that this is a bit mask,
+    not a division on every corner). A time-sorted stream only ever needs two slabs (1.5 MB); when it
+    moves on, the finished slab goes to ``grid`` as float32 (``_emit_slabs``). An event earlier than the
+    slabs still held returns False with ``grid`` incomplete, and the caller starts again with a slot for
+    every slab.
+
+    Events go in blocks: a branch-free pass that numba vectorises works out every corner's index and
+    weight (a dropped event, with no corner on the grid or NaN, gets weight 0 and slab -1), then a scalar
+    pass adds them: about a quarter faster than one loop that does both. The ring moves on once per
+    block, before its adds, unless the block's slabs do not fit in it at once (in sorted input, the one
+    block per bin that straddles two bins); then it moves event by event. Indices are unsigned so that
+    numba emits no negative-index wrap-around on the 8 writes. Also returns the count, sum and sum of
+    squares of the non-zero cells of ``grid``, for the normalisation.
+    """
+    num_bins, height, width = grid.shape
+    slots = ring.shape[0]
+    wp = np.uint64(width + 2)
+    slab = np.uint64((height + 2) * (width + 2))
+    slot_mask = np.uint64(slots - 1)
+    one = np.uint64(1)
+    acc = ring.reshape(-1)
+    stats = np.zeros(3)
+    lower = np.empty(_BLOCK, dtype=np.int64)  # slab of the bin at or below each event, -1: dropped
+    offset = np.empty((2, _BLOCK), dtype=np.uint64)  # flat index of the (x0, y0) corner in both slabs
+    weight = np.empty((8, _BLOCK))  # per slab: (x0, y0), (x0 + 1, y0), (x0, y0 + 1), (x0 + 1, y0 + 1)
+    base = 0  # the ring holds slabs base .. base + slots - 1
+    for start in range(0, x.shape[0], _BLOCK):
+        xb = x[start : start + _BLOCK]
+        yb = y[start : start + _BLOCK]
+        tb = t[start : start + _BLOCK]
+        pb = p[start : start + _BLOCK]
+        n = xb.shape[0]
+        first = num_bins + 2  # lowest and highest slab_lo of the kept events in the block
+        last = -1
+        for j in range(n):
+            xv = xb[j]
+            yv = yb[j]
+            # this order maps t0 -> 0 and t1 -> num_bins - 1 exactly: no stray 1e-16 weights
+            tn = (tb[j] - t0) / span * (num_bins - 1) if timed else 0.0
+            kept = xv >= -1 and xv < width and yv >= -1 and yv < height and tn >= -1 and tn < num_bins
+            xv = xv if kept else np.float32(0)  # a safe stand-in, so that NaN never reaches an int
+            yv = yv if kept else np.float32(0)
+            tn = tn if kept else 0.0
+            xf = np.floor(xv)
+            yf = np.floor(yv)
+            tf = np.floor(tn)
+            fx = np.float64(xv - xf)  # exact in float32, then widened
+            fy = np.float64(yv - yf)
+            slab_lo = np.int64(tf) + 1
+            lower[j] = slab_lo if kept else -1
+            first = min(first, slab_lo if kept else num_bins + 2)
+            last = max(last, slab_lo if kept else -1)
+            pixel = np.uint64(yf + 1) * wp + np.uint64(xf + 1)
+            pv = np.float64(pb[j]) if kept else 0.0  # a dropped event adds +0.0 somewhere: no change
+            w_hi = pv * (tn - tf)
+            for step in range(2):
+                offset[step, j] = (np.uint64(slab_lo + step) & slot_mask) * slab + pixel
+                wt = w_hi if step else pv - w_hi  # p * ft, p * (1 - ft)
+                wy_hi = wt * fy
+                wy_lo = wt - wy_hi
+                wx_hi = wy_lo * fx
+                weight[4 * step, j] = wy_lo - wx_hi
+                weight[4 * step + 1, j] = wx_hi
+                wx_hi = wy_hi * fx
+                weight[4 * step + 2, j] = wy_hi - wx_hi
+                weight[4 * step + 3, j] = wx_hi
+        held = first >= base and last - first <= slots - 2  # the ring can hold the whole block's slabs
+        if held and last + 2 > base + slots:
+            _emit_slabs(grid, ring, base, last + 2 - slots, stats)
+            base = last + 2 - slots
+        for j in range(n):
+            if not held:  # the block crosses slabs: move the ring on event by event
+                slab_lo = lower[j]
+                if slab_lo < 0:
+                    continue
+                if slab_lo < base:
+                    return False, stats
+                if slab_lo + 2 > base + slots:
+                    _emit_slabs(grid, ring, base, slab_lo + 2 - slots, stats)
+                    base = slab_lo + 2 - slots
+            for step in range(2):
+                off = offset[step, j]
+                acc[off] += weight[4 * step, j]
+                acc[off + one] += weight[4 * step + 1, j]
+                acc[off + wp] += weight[4 * step + 2, j]
+                acc[off + wp + one] += weight[4 * step + 3, j]
+    _emit_slabs(grid, ring, base, num_bins + 2, stats)
+    return True, stats
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _emit_slabs(
+    grid: np.ndarray, ring: np.ndarray, start: int, stop: int, stats: np.ndarray
+) -> None:  # pragma: no cover - compiled; covered through voxel_grid
+    """Move slabs ``start .. stop - 1`` from ``ring`` to ``grid`` (unpadded float32) and zero their slots.
+
+    Adds each slab's non-zero count, sum and sum of squares to ``stats`` while it is in cache, so that the
+    normalisation needs no pass of its own to find them (``reassoc`` lets these float64 sums vectorise).
+    A slab past ``start + slots`` was never held; its slot has just been zeroed, so it comes out empty.
+    """
+    num_bins, height, width = grid.shape
+    slot_mask = ring.shape[0] - 1
+    for s in range(start, stop):
+        slab = ring[s & slot_mask]
+        if 1 <= s <= num_bins:
+            out = grid[s - 1]
+            count = 0
+            total = 0.0
+            total_sq = 0.0
+            for r in range(height):
+                for c in range(width):
+                    v = np.float32(slab[r + 1, c + 1])
+                    out[r, c] = v
+                    count += v != 0
+                    total += v
+                    total_sq += np.float64(v) * v
+            stats[0] += count
+            stats[1] += total
+            stats[2] += total_sq
+        slab[...] = 0.0
 
 
 @numba.njit(cache=True, nogil=True)
-def _splat_trilinear(
-    acc: np.ndarray,
-    x: np.ndarray,
-    y: np.ndarray,
-    tn: np.ndarray,
-    p: np.ndarray,
-    wp: int,
-    slab: int,
-    upper: bool,
-) -> None:  # pragma: no cover - compiled; covered through voxel_grid
-    """Add each event's 8 trilinear corners (``tn`` in bin units) into the padded flat ``acc``, in place.
+def _normalize_nonzero(grid: np.ndarray, stats: np.ndarray) -> None:  # pragma: no cover - compiled
+    """In place: mean/std-normalise only the non-zero cells, as the EI-Nexus code does; one pass.
 
-    One compiled pass over the events, where a numpy formulation needs ~15 array passes and eight scattered
-    ``np.add.at`` calls (``benchmarks/bench_voxel_grid.py`` times it against the torch reference).
-    Accumulation is float64, so that many small weights on one cell do not lose precision.
+    ``stats`` (count, sum, sum of squares, float64, from ``_emit_slabs``) give the variance as
+    ``(sum_sq - sum * mean) / (count - 1)``; in float64 this loses only ~1e-16 * mean^2 / var, far below
+    float32 resolution unless the non-zero cells all but agree (then the result is ~0 either way).
     """
-    for i in range(x.shape[0]):
-        x0 = np.floor(x[i])
-        y0 = np.floor(y[i])
-        t0 = np.floor(tn[i])
-        fx = np.float64(x[i] - x0)  # exact in float32, then widened
-        fy = np.float64(y[i] - y0)
-        ft = tn[i] - t0
-        base = int(t0) * slab + int(y0) * wp + int(x0) + slab + wp + 1
-        w_hi = p[i] * ft
-        for step in range(2 if upper else 1):
-            wt = w_hi if step else p[i] - w_hi  # p * ft, p * (1 - ft)
-            off = base + step * slab
-            wy_hi = wt * fy
-            wy_lo = wt - wy_hi
-            wx_hi = wy_lo * fx
-            acc[off] += wy_lo - wx_hi
-            acc[off + 1] += wx_hi
-            wx_hi = wy_hi * fx
-            acc[off + wp] += wy_hi - wx_hi
-            acc[off + wp + 1] += wx_hi
-
-
-def _normalize_nonzero(grid: np.ndarray) -> None:
-    """In place: mean/std-normalise only the non-zero cells, as the EI-Nexus code does.
-
-    Whole-array passes (no boolean gather/scatter) with float64 sums: about twice as fast.
-    """
-    nonzero = grid != 0
-    count = int(np.count_nonzero(nonzero))
+    count, total, total_sq = stats[0], stats[1], stats[2]
     if count == 0:
         return
-    mean = grid.sum(dtype=np.float64) / count
-    np.subtract(grid, np.float32(mean), out=grid, where=nonzero)  # empty cells stay exactly +0
+    mean = total / count
+    scale = 1.0
     if count > 1:
-        std = float(np.sqrt(np.square(grid).sum(dtype=np.float64) / (count - 1)))
-        if std > 0 and np.isfinite(std):
-            grid *= np.float32(1.0 / std)
+        var = (total_sq - total * mean) / (count - 1)
+        if var > 0 and np.isfinite(var):
+            scale = 1.0 / np.sqrt(var)
+    cells = grid.reshape(-1)
+    for i in range(cells.shape[0]):
+        v = cells[i]
+        cells[i] = np.float32((v - mean) * scale) if v != 0 else v  # empty cells stay exactly +0
 
 
 # --------------------------------------------------------------------------- other tensors

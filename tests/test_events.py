@@ -156,6 +156,32 @@ def test_voxel_grid_matches_reference_with_t_range_and_events_outside_it():
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-5)
 
 
+def test_voxel_grid_matches_float64_reference_at_benchmark_scale():
+    # the benchmark's case (1M sorted events, 16 bins, 346x260), past every edge, against float64 sums
+    x, y, t, p = _random_events(1_000_000, 260, 346, seed=3, margin=1.5)
+    for normalize in (False, True):
+        ours = ev.voxel_grid(x, y, t, p, 16, 260, 346, normalize=normalize)
+        ref = reference_voxel_grid(x, y, t, p, 16, 260, 346, normalize=normalize, dtype=torch.float64)
+        np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-5)
+
+
+@pytest.mark.parametrize("late_event", [False, True], ids=["sorted", "one_late_event"])
+def test_voxel_grid_skipping_bins_and_out_of_order(late_event):
+    # events only near both ends of the window: the bins between are never touched and must come out 0;
+    # one event from the start appended at the end makes the sorted pass give up half-way and start again
+    x, y, _, p = _random_events(3000, 20, 25, seed=13)
+    t = np.sort(np.concatenate([np.linspace(0.0, 0.15, 1500), np.linspace(0.85, 1.0, 1500)]))
+    if late_event:
+        x, y, t, p = (np.append(a, v).astype(a.dtype) for a, v in ((x, 3.3), (y, 4.6), (t, 0.05), (p, -1)))
+    for normalize in (False, True):
+        ours = ev.voxel_grid(x, y, t, p, 10, 20, 25, normalize=normalize, t_range=(0.0, 1.0))
+        ref = reference_voxel_grid(
+            x, y, t, p, 10, 20, 25, normalize=normalize, t_range=(0.0, 1.0), dtype=torch.float64
+        )
+        np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-5)
+    assert not ours[3:7].any()
+
+
 def test_unsorted_events_give_the_same_grid():
     x, y, t, p = _random_events(5000, 20, 25, seed=5)
     t_range = (float(t[0]), float(t[-1]))
