@@ -10,6 +10,8 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
@@ -147,14 +149,36 @@ def job_run(
     run = retry(client.create_run, experiment_id, run_name=name, tags={"stage": stage, **tags})
     run_id = run.info.run_id
     handle = JobRun(client, run_id)
+    with _terminate_as_exit():
+        try:
+            flat = _flatten(params)
+            items = [mlflow.entities.Param(k, v) for k, v in flat.items()]
+            for start in range(0, len(items), 100):
+                retry(client.log_batch, run_id, params=items[start : start + 100])
+            yield handle
+        except BaseException:
+            retry(client.set_terminated, run_id, "FAILED")
+            raise
+        retry(client.set_terminated, run_id, "FINISHED")
+        write_text_atomic(run_id_path, run_id + "\n")
+
+
+@contextlib.contextmanager
+def _terminate_as_exit() -> Iterator[None]:
+    """Turn SIGTERM into ``SystemExit`` while a run is open, so that it is marked FAILED, not left RUNNING.
+
+    Snakemake stops its jobs with SIGTERM (Ctrl-C, a failed sibling job, a cluster's time limit); Python's
+    default is to die without unwinding. Only the main thread may set a handler; SIGKILL cannot be caught.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
     try:
-        flat = _flatten(params)
-        items = [mlflow.entities.Param(k, v) for k, v in flat.items()]
-        for start in range(0, len(items), 100):
-            retry(client.log_batch, run_id, params=items[start : start + 100])
-        yield handle
-    except BaseException:
-        retry(client.set_terminated, run_id, "FAILED")
-        raise
-    retry(client.set_terminated, run_id, "FINISHED")
-    write_text_atomic(run_id_path, run_id + "\n")
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

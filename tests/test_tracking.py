@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -79,6 +84,28 @@ def test_job_run_failure_marks_failed_and_writes_no_run_id(store):
     assert r.info.status == "FAILED"
     assert client().get_experiment_by_name("lfd").experiment_id == r.info.experiment_id
     assert r.info.experiment_id not in ids.values()
+
+
+def test_a_job_stopped_by_sigterm_marks_its_run_failed(store):
+    """Snakemake stops jobs with SIGTERM: the run must end FAILED, not stay RUNNING, and write no run id."""
+    root, _ = store
+    started, run_id_path = root / "started.txt", root / "terminated" / "out.run_id"
+    script = (
+        "import sys, time\n"
+        "from einexus import tracking\n"
+        f"with tracking.job_run('data', 'sleeper', {{}}, {{}}, {str(run_id_path)!r}) as run:\n"
+        f"    open({str(started)!r}, 'w').write(run.run_id)\n"
+        "    time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], env=os.environ.copy())
+    deadline = time.monotonic() + 60
+    while not started.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(0.2)  # the run id is written; let the file close
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    r = client().get_run(started.read_text())
+    assert r.info.status == "FAILED" and not run_id_path.exists()
 
 
 def test_retry_only_on_lock_errors(monkeypatch):
