@@ -297,7 +297,10 @@ def _cmd_inference_time(args: argparse.Namespace) -> None:
     from einexus.steps.inference_time import BaselineFiles, inference_time_step
 
     lists = (
-        args.baselines, args.baseline_weights, args.baseline_extractor_files, args.baseline_matcher_files
+        args.baselines,
+        args.baseline_weights,
+        args.baseline_extractor_files,
+        args.baseline_matcher_files,
     )
     if len({len(values) for values in lists}) != 1:
         raise EinexusError("inference-time: give one weights, extractor and LightGlue file per baseline")

@@ -155,7 +155,9 @@ def test_firenet_weights_download_from_their_upstream_path_verified_by_the_confi
     _, source = load_reconstructor("firenet", tmp_path / "firenet.pth")
     assert source.startswith("official (EVREAL FireNet, sha256 a64af319")
     offline = {**params, "download": {"mirror": str(weights.parents[1]), "retries": 1}}
-    offline["baselines"] = {"firenet": {**params["baselines"]["firenet"], "url": "http://127.0.0.1:9/model.pth"}}
+    offline["baselines"] = {
+        "firenet": {**params["baselines"]["firenet"], "url": "http://127.0.0.1:9/model.pth"}
+    }
     download_firenet_step(offline, tmp_path / "from_mirror.pth")
     assert (tmp_path / "from_mirror.pth").read_bytes() == weights.read_bytes()
     Handler.files[path] = b"not the release"

@@ -206,9 +206,12 @@ def test_a_reconstruction_baseline_is_evaluated_on_its_frames_by_the_image_pipel
     assert "no_events" not in set(items["status"]) and items["num_events"].isna().all()
     assert (s["method"], s["matcher"], s["infer_dt_ms"]) == ("FireNet", "MNN", "")
     assert s["student_source"] == "trained:unit test FireNet" and run.data.params["method"] == "FireNet"
-    with Sequence.open(setup["seqs"][0]) as seq, image_store.ImageFeatureStore.open(
-        store, "test:superpoint", DetectionConfig(k=64), "FireNet"
-    ) as opened:
+    with (
+        Sequence.open(setup["seqs"][0]) as seq,
+        image_store.ImageFeatureStore.open(
+            store, "test:superpoint", DetectionConfig(k=64), "FireNet"
+        ) as opened,
+    ):
         view0 = int(pd.read_csv(setup["pairs"], comment="#")["image0_index"].iloc[0])
         from_store = opened.get(seq.name, view0)
         with Reconstruction.open(recon[0], seq.image_t) as frames:

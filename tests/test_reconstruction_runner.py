@@ -122,7 +122,9 @@ def test_written_file_holds_uint8_frames_times_and_labels(tmp_path):
         np.testing.assert_array_equal(f["images/data"][0], [[0, 128], [255, 255]])
         np.testing.assert_array_equal(f["images/t"][:], [2.5])
         assert {k: f.attrs[k] for k in ("method", "weights_source", "sequence")} == {
-            "method": "firenet", "weights_source": "official (x)", "sequence": "seq"
+            "method": "firenet",
+            "weights_source": "official (x)",
+            "sequence": "seq",
         }
     assert sorted(p.name for p in path.parent.iterdir()) == ["seq.h5"]  # no temporary file left
     with Reconstruction.open(path, np.array([2.5])) as rec:

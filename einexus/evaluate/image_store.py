@@ -161,6 +161,7 @@ class ImageFeatureStore:
             raise DataError(self.path, f"not an image-feature store (format {attrs.get('format')!r})")
         found = attrs.get("reconstruction_method")
         if found != reconstruction_method:
+
             def what(method: str | None) -> str:
                 return f"reconstructions of {method}" if method else "real frames"
 
