@@ -55,7 +55,7 @@ def test_mlflow_runs_recorded(smoke_run):
         ).fetchone()
     by_id = {r[0]: r for r in rows}
     assert all(by_id[i][1] == "FINISHED" for i in run_ids)
-    stages = {"data", "benchmark", "extractors", "lfd", "matcher", "evaluate", "tables"}
+    stages = {"data", "benchmark", "extractors", "lfd", "baselines", "matcher", "evaluate", "tables"}
     assert {by_id[i][2] for i in run_ids} == stages
     assert metric == (20.0,)
 
