@@ -11,7 +11,7 @@ from tiny_sequences import FRAME_T, H, W, write_tiny_sequence
 from einexus.data.reconstructed import Reconstruction, write_reconstruction
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
-from einexus.evaluate.reconstruction import mse, reconstruction_metrics, ssim
+from einexus.evaluate.reconstruction import reconstruction_metrics
 from einexus.events import voxel_grid
 from einexus.models.reconstruction import FireNet, Reconstructor, build_reconstructor
 from einexus.reconstruct import (
@@ -139,15 +139,14 @@ def test_written_file_holds_uint8_frames_times_and_labels(tmp_path):
 def test_metrics_follow_their_definitions():
     rng = np.random.default_rng(0)
     reference = rng.random((32, 32)).astype(np.float32)
-    assert mse(reference, reference) == 0.0 and ssim(reference, reference) == pytest.approx(1.0)
-    assert mse(np.full((4, 4), 0.5), np.zeros((4, 4))) == pytest.approx(0.25)
-    assert mse(np.full((4, 4), 255, np.uint8), np.full((4, 4), 2.0)) == 0.0  # uint8 / 255; clipped
+    same = reconstruction_metrics(reference, reference)
+    assert same["mse"].tolist() == [0.0] and same["ssim"][0] == pytest.approx(1.0)
+    assert reconstruction_metrics(np.full((16, 16), 0.5), np.zeros((16, 16)))["mse"][0] == pytest.approx(0.25)
+    clipped = reconstruction_metrics(np.full((16, 16), 255, np.uint8), np.full((16, 16), 2.0))
+    assert clipped["mse"][0] == 0.0  # uint8 / 255; floats clipped to [0, 1]
     noisy = np.clip(reference + rng.normal(0, 0.2, reference.shape), 0, 1)
-    pred, ref = np.stack([reference, noisy]), np.stack([reference, reference])
-    per_frame = reconstruction_metrics(pred, ref)
+    per_frame = reconstruction_metrics(np.stack([reference, noisy]), np.stack([reference, reference]))
     assert per_frame["mse"][0] == 0 and per_frame["mse"][1] > 0.01
     assert per_frame["ssim"][0] == pytest.approx(1.0) and per_frame["ssim"][1] < 0.9
-    assert ssim(pred, ref) == pytest.approx(per_frame["ssim"].mean()) and ssim(noisy, reference) < 0.9
-    assert mse(pred, ref) == pytest.approx(per_frame["mse"].mean())
     with pytest.raises(EinexusError, match="must both be"):
         reconstruction_metrics(np.zeros((2, 4, 4)), np.zeros((2, 4, 5)))

@@ -3,8 +3,8 @@
 Both images are taken in ``[0, 1]`` (uint8 divided by 255, floats clipped to ``[0, 1]``, as EVREAL clips
 before its metrics). MSE is the mean squared difference; SSIM is scikit-image's ``structural_similarity``
 with Gaussian weights (sigma 1.5), population covariance and data range 1, EVREAL's call, computed frame by
-frame. ``reconstruction_metrics`` gives per-frame arrays; ``mse`` and ``ssim`` their means (a single
-``(H, W)`` frame or an ``(N, H, W)`` stack).
+frame. ``reconstruction_metrics`` gives per-frame arrays (of a single ``(H, W)`` frame or an
+``(N, H, W)`` stack).
 """
 
 from __future__ import annotations
@@ -50,14 +50,3 @@ def reconstruction_metrics(predictions: np.ndarray, references: np.ndarray) -> d
     """``{"mse", "ssim"}``: one value per frame (module docstring)."""
     pred, ref = _stacks(predictions, references)
     return {"mse": np.mean((pred - ref) ** 2, axis=(1, 2)), "ssim": _ssim_per_frame(pred, ref)}
-
-
-def mse(predictions: np.ndarray, references: np.ndarray) -> float:
-    """Mean over frames of the per-frame MSE."""
-    pred, ref = _stacks(predictions, references)
-    return float(np.mean((pred - ref) ** 2))
-
-
-def ssim(predictions: np.ndarray, references: np.ndarray) -> float:
-    """Mean over frames of the per-frame SSIM."""
-    return float(_ssim_per_frame(*_stacks(predictions, references)).mean())
