@@ -183,6 +183,10 @@ class Sequence:
     def image(self, index: int) -> np.ndarray:
         return read(self._h5["images/data"], index)
 
+    def images(self) -> np.ndarray:
+        """Every frame ``[N, H, W]`` in one read, for steps that take a whole sequence (reconstruction)."""
+        return read(self._h5["images/data"])
+
     def depth(self, index: int) -> np.ndarray:
         if not self.has_depth:
             raise DataError(self.path, "holds no depth (EC recordings have none), but this step needs depth")

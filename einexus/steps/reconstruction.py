@@ -109,8 +109,7 @@ def _training_sequences(paths: list[Path], num_bins: int, normalize: bool) -> li
             voxels = sequence_voxels(
                 sequence_events(seq), seq.image_t, num_bins, seq.height, seq.width, normalize
             )
-            frames = np.stack([seq.image(i) for i in range(len(seq.image_t))])
-            out.append(TrainingSequence(voxels, frames))
+            out.append(TrainingSequence(voxels, seq.images()))
     return out
 
 
@@ -161,8 +160,7 @@ def reconstruct_step(
     with Sequence.open(sequence) as seq:
         with job_run("baselines", f"reconstruct/{method}/{seq.name}", run_params, tags, run_id) as run:
             frames, t = reconstruct_sequence(model, seq, as_uint8=True)
-            truth = np.stack([seq.image(i) for i in range(len(t))])
-            quality = reconstruction_metrics(frames, truth)
+            quality = reconstruction_metrics(frames, seq.images())
             run.log_steps([(i, {k: float(v[i]) for k, v in quality.items()}) for i in range(len(t))])
             summary = {k: float(np.mean(v)) for k, v in quality.items()}
             run.log_metrics({f"mean_{k}": v for k, v in summary.items()})
