@@ -17,6 +17,7 @@ include: "workflow/rules/lfd.smk"
 include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/lightglue.smk"
 include: "workflow/rules/baselines.smk"
+include: "workflow/rules/ec_evaluate.smk"
 include: "workflow/rules/tables.smk"
 
 

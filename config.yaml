@@ -37,8 +37,12 @@ ec:
   train: [boxes_6dof, hdr_boxes, poster_6dof, poster_rotation, poster_translation]
   test: [boxes_rotation, boxes_translation, shapes_6dof, shapes_rotation, shapes_translation]
   crop: {}                     # per-sequence crops, as mvsec.crop
-  event_dt_s: 0.04             # the event window on EC (0.4 s on MVSEC)
+  # EC's students and evaluations are the MVSEC steps on EC's sequences with these three settings changed
+  # (einexus.config.ec_view); everything else (lfd, evaluation, baselines) is shared.
+  event_dt_s: 0.04             # the event window on EC, for distillation and inference (0.4 s on MVSEC)
   k: 512                       # top-k keypoints on EC (evaluation.k on MVSEC)
+  lfd_crop: null               # distillation crops on EC; null = lfd.crop (the paper: 160 on EC, 256 on MVSEC)
+  extractors: [superpoint, silk]   # Table 3 (EC-RPE) and the supplement's EC MMA/HE have these two
   synthetic:
     camera:
       width: 240
@@ -191,6 +195,10 @@ lfd:
   student:
     pooled: {stage_channels: [64, 64, 128], detector_channels: 256}            # the paper's widths
     full_resolution: {stage_channels: [32, 32, 64], detector_channels: 64}     # narrowed for CPU
+    # Per-extractor dilations of the backbone convs (per stage, one per conv; extractors not listed: none).
+    # DISK's descriptors need wide context: these widen the full-resolution student's receptive field from
+    # 19 to 43 px at the same cost and parameters, against the collapse of its descriptors.
+    dilations: {disk: [[1, 1], [1, 1], [2, 4], [8, 2]]}
   ablations:
     extractor: superpoint
     representations: [voxel, stack, time_surface]
@@ -277,6 +285,7 @@ presets:
     ec:
       train: [poster_6dof]
       test: [shapes_rotation, boxes_translation]
+      k: 64
       synthetic: {camera: {width: 64, height: 48}, duration_s: 3.0, num_boxes: 6}
     synthetic:
       camera: {width: 96, height: 72}
@@ -330,6 +339,7 @@ presets:
     synthetic:
       duration_s: 40.0
     ec:
+      lfd_crop: {pooled: 160, full_resolution: 160}
       synthetic: {duration_s: 60.0}
     benchmark:
       mvsec:

@@ -223,6 +223,9 @@ def _set(config: dict, key: str, value) -> dict:
         ("mvsec.source", "foo", "mvsec.source"),
         ("synthetic.simulator.colour", 1, "synthetic.simulator.colour"),
         ("benchmark.mvsec.overlap_min", 0.8, "benchmark.mvsec.overlap_min"),
+        ("ec.event_dt_s", 0.0405, "ec.event_dt_s"),
+        ("ec.extractors", ["sift"], "ec.extractors.0"),
+        ("ec.lfd_crop", {"pooled": 64}, "ec.lfd_crop.full_resolution"),
     ],
 )
 def test_bad_config_is_one_line(base_config, key, value, named):
@@ -232,3 +235,61 @@ def test_bad_config_is_one_line(base_config, key, value, named):
         resolve(_set(base_config, key, value), schema)
     text = str(err.value)
     assert "\n" not in text and f"'{named}'" in text, text
+
+
+@pytest.mark.parametrize("preset", sorted(yaml.safe_load((ROOT / "config.yaml").read_text())["presets"]))
+def test_student_dilations_validate_in_every_preset(base_config, preset):
+    from einexus.models.event_extractor import EventExtractor
+
+    merged = resolve({**base_config, "preset": preset}, ROOT / "workflow/schemas/config.schema.yaml")
+    dilations = merged["lfd"]["student"]["dilations"]
+    assert dilations == {"disk": [[1, 1], [1, 1], [2, 4], [8, 2]]}
+    student = EventExtractor(4, stride=1, stage_channels=(4, 4, 8), dilations=dilations["disk"])
+    assert student.dilations == ((1, 1), (1, 1), (2, 4), (8, 2))  # what the schema lets in, the model takes
+
+
+@pytest.mark.parametrize(
+    ("value", "named", "problem"),
+    [
+        ({"disk": [[1, 1], [1, 1], [2, 4]]}, "lfd.student.dilations.disk", "is too short"),
+        ({"disk": [[1, 1], [1, 1], [2, 4], [8]]}, "lfd.student.dilations.disk.3", "is too short"),
+        ({"disk": [[1, 1], [1, 1], [2, 4], [8, 0]]}, "lfd.student.dilations.disk.3.1", "the minimum"),
+        ({"disk": [[1, 1], [1, 1], [2, 4], [8, 2.5]]}, "lfd.student.dilations.disk.3.1", "not of type"),
+        ({"sift": [[1, 1], [1, 1], [2, 4], [8, 2]]}, "lfd.student.dilations.sift", "is not a known key"),
+        ([[1, 1], [1, 1], [2, 4], [8, 2]], "lfd.student.dilations", "not of type 'object'"),
+    ],
+)
+def test_bad_student_dilations_are_one_line(base_config, value, named, problem):
+    schema = ROOT / "workflow/schemas/config.schema.yaml"
+    with pytest.raises(ConfigError) as err:
+        resolve(_set(base_config, "lfd.student.dilations", value), schema)
+    text = str(err.value)
+    assert "\n" not in text and f"'{named}'" in text and problem in text, text
+
+
+def test_student_dilations_are_required(base_config):
+    config = copy.deepcopy(base_config)
+    del config["lfd"]["student"]["dilations"]
+    with pytest.raises(ConfigError, match="'lfd.student.dilations' is missing"):
+        resolve(config, ROOT / "workflow/schemas/config.schema.yaml")
+
+
+@pytest.mark.parametrize("preset", ["quick", "paper"])
+def test_ec_jobs_see_ecs_window_top_k_and_crops_and_nothing_else_changes(base_config, preset):
+    from einexus.config import ec_view
+
+    merged = resolve({**base_config, "preset": preset}, ROOT / "workflow/schemas/config.schema.yaml")
+    view = ec_view(merged)
+    assert view["lfd"]["dt_ms"] == 40 and view["lfd"]["ablations"]["dt_ms"] == [40]
+    assert view["evaluation"]["k"] == merged["ec"]["k"] == 512
+    assert view["evaluation"]["similarity"]["infer_dt_ms"] == [40]
+    expected_crop = merged["lfd"]["crop"] if preset == "quick" else {"pooled": 160, "full_resolution": 160}
+    assert view["lfd"]["crop"] == expected_crop
+    changed = {("lfd", "dt_ms"), ("lfd", "ablations"), ("lfd", "crop"), ("evaluation", "k"),
+               ("evaluation", "similarity")}  # fmt: skip
+    for section in merged:
+        for key in merged[section] if isinstance(merged[section], dict) else []:
+            if (section, key) not in changed:
+                assert view[section][key] == merged[section][key], (section, key)
+    assert view["evaluation"]["similarity"]["num_frames"] == merged["evaluation"]["similarity"]["num_frames"]
+    assert merged["lfd"]["dt_ms"] == 400  # the MVSEC config itself is untouched

@@ -408,3 +408,44 @@ def test_image_side_is_computed_once_per_frame_and_event_windows_once_per_job(se
     with image_store.ImageFeatureStore.open(store, "test:superpoint", DetectionConfig(k=64)) as opened:
         with pytest.raises(DataError, match="no features of frame 2 of sequence 'seq_a'"):
             opened.get("seq_a", 2)
+
+
+def _relabelled(setup, dataset: str, names: str) -> list[Path]:
+    """Copies of the tiny sequences whose ``dataset`` attribute says ``dataset`` (one letter per copy)."""
+    import shutil
+
+    import h5py
+
+    out = []
+    for seq, relabel in zip(setup["seqs"], names, strict=True):
+        copy = setup["root"] / f"{dataset}_{relabel}" / seq.name
+        copy.parent.mkdir(exist_ok=True)
+        shutil.copy(seq, copy)
+        if relabel == "y":
+            with h5py.File(copy, "r+") as f:
+                f.attrs["dataset"] = dataset
+        out.append(copy)
+    return out
+
+
+def test_the_dataset_of_a_job_is_its_sequences_own(setup):
+    o = outputs(setup["root"], "rpe_ec")
+    seqs = _relabelled(setup, "ec", "yy")
+    args = ("Image-Image", setup["root"] / "superpoint.pt", setup["images"], None, setup["pairs"])
+    steps.rpe_step(params(), *args, seqs, 50, o["out"], o["summary"], o["run_id"])
+    summary = pd.read_csv(o["summary"], keep_default_na=False).iloc[0]
+    run = mlflow.MlflowClient().get_run(o["run_id"].read_text().strip())
+    assert summary["dataset"] == "ec" and run.data.params["dataset"] == "ec"
+    assert run.info.run_name.startswith("ec_rpe_superpoint")
+    mixed = outputs(setup["root"], "rpe_mixed")
+    with pytest.raises(EinexusError, match=r"several datasets \(\['ec', 'mvsec'\]\)"):
+        steps.rpe_step(
+            params(),
+            *args,
+            _relabelled(setup, "ec", "yn"),
+            50,
+            mixed["out"],
+            mixed["summary"],
+            mixed["run_id"],
+        )
+    assert not mixed["summary"].exists()

@@ -11,7 +11,7 @@ from tiny_sequences import write_tiny_sequence
 
 from einexus import tracking
 from einexus.errors import EinexusError
-from einexus.models.event_extractor import EventExtractor
+from einexus.models.event_extractor import NO_DILATION, EventExtractor
 from einexus.models.registry import new_image_extractor, save_image_extractor
 from einexus.models.student_io import load_student
 from einexus.steps.lfd import lfd_step, teacher_cache_step
@@ -44,6 +44,7 @@ def lfd_params(epochs: int = 2) -> dict:
             "student": {
                 "pooled": {"stage_channels": [8, 8, 16], "detector_channels": 16},
                 "full_resolution": {"stage_channels": [4, 4, 8], "detector_channels": 8},
+                "dilations": {"disk": [[1, 1], [1, 1], [2, 4], [8, 2]]},
             },
             "ablations": {
                 "extractor": "superpoint",
@@ -150,6 +151,19 @@ def test_lfd_step_writes_a_student_that_names_its_weights(setup) -> None:
     assert info.student_source.startswith("trained:einexus LFD, 6 steps")
     assert not out.with_name(out.name + ".ckpt").exists()  # a finished run leaves no checkpoint to resume
     assert student.stage_channels == (8, 8, 16)
+    assert student.dilations == info.dilations == NO_DILATION  # superpoint is not in lfd.student.dilations
+
+
+def test_lfd_step_builds_and_records_the_configured_dilations(setup) -> None:
+    root, seqs, cache = setup
+    params = lfd_params(epochs=1)
+    params["lfd"]["student"]["dilations"] = {"superpoint": [[1, 2], [1, 1], [2, 4], [8, 2]]}
+    out = root / "dilated" / "voxel_dt200_score.pt"
+    out.parent.mkdir()
+    lfd_step(params, root / "superpoint.pt", cache, seqs, "voxel", 200, "score", out, root / "d.id")
+    student, info = load_student(out)
+    assert info.dilations == student.dilations == ((1, 2), (1, 1), (2, 4), (8, 2))
+    assert [block[0].dilation[0] for stage in student.stages for block in stage] == [1, 2, 1, 1, 2, 4, 8, 2]
 
 
 def test_a_cache_from_other_sequences_or_an_unknown_loss_set_is_refused(setup) -> None:

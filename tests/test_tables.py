@@ -59,6 +59,7 @@ def make_summary(
     folder: Path,
     store: dict,
     *,
+    dataset: str = "mvsec",
     task: str = "rpe",
     extractor: str = "superpoint",
     method: str = "Ours",
@@ -100,7 +101,7 @@ def make_summary(
             c.set_terminated(run_id, status)
     student = "lfd-trained seed 0" if method == "Ours" else ""
     row = {
-        "dataset": "mvsec",
+        "dataset": dataset,
         "task": task,
         "extractor": extractor,
         "method": method,
@@ -297,6 +298,50 @@ def test_similarity_table(store, tmp_path):
     assert df["he_auc@10"].iloc[1] == made[1][1]["he_auc@10"]
     md = markdown_document("Table 1", df, "mvsec")
     assert f"| {format_number(made[1][1]['vda@1'])} (42.938) |" in md
+
+
+def test_ec_rpe_table_has_the_papers_table_3_and_its_not_run_rows(store, tmp_path):
+    specs = [("silk", "Ours"), ("superpoint", "E2VID+"), ("superpoint", "Image-Image")]
+    made = [make_summary(tmp_path, store, dataset="ec", extractor=e, method=m) for e, m in specs]
+    missing = (NotRun.parse("silk|FireNet|MNN|no FireNet weights offline"),)
+    df = build_table("rpe_ec", load_summaries([p for p, _ in made], task="rpe"), missing)
+    assert list(zip(df["extractor"], df["method"], strict=True)) == [
+        ("SuperPoint", "Image-Image"),
+        ("SuperPoint", "E2VID+"),
+        ("SiLK", "Ours"),
+        ("SiLK", "FireNet"),
+    ]
+    assert df["rpe_auc@20_paper"].tolist()[:3] == [15.56, 8.89, 4.88]  # Table 3, not Table 2
+    assert df["rpe_auc@20"].iloc[2] == made[0][1]["rpe_auc@20"]
+    assert df["weights"].iloc[3].startswith("not run:") and math.isnan(df["rpe_auc@20"].iloc[3])
+
+
+def test_ec_mma_he_table_reads_the_supplements_e2vid_row_as_e2vid_plus(store, tmp_path):
+    specs = [("superpoint", "Ours"), ("superpoint", "E2VID+"), ("silk", "HyperE2VID")]
+    made = [
+        make_summary(tmp_path, store, dataset="ec", task="similarity", extractor=e, method=m)
+        for e, m in specs
+    ]
+    df = build_table("mma_he_ec", load_summaries([p for p, _ in made], task="similarity"))
+    assert list(zip(df["extractor"], df["method"], strict=True)) == [
+        ("SuperPoint", "E2VID+"),
+        ("SuperPoint", "Ours"),
+        ("SiLK", "HyperE2VID"),
+    ]
+    assert df["mma@3_paper"].tolist() == [0.571, 0.66, 0.217]
+    assert df["he_auc@10_paper"].tolist() == [64.55, 67.77, 51.89]
+    assert "repeatability@1" not in df and df["mr"].iloc[1] == made[0][1]["mr"]
+
+
+@pytest.mark.parametrize(
+    "table, task", [("rpe_ec", "rpe"), ("rpe_mvsec", "rpe"), ("mma_he_ec", "similarity")]
+)
+def test_a_table_refuses_the_other_datasets_summaries(store, tmp_path, table, task):
+    other = "mvsec" if table.endswith("_ec") else "ec"
+    path, _ = make_summary(tmp_path, store, dataset=other, task=task)
+    with pytest.raises(DataError) as err:
+        build_table(table, load_summaries([path], task=task))
+    assert f"dataset is '{other}'" in one_line(err, path)
 
 
 def test_representation_table(store, tmp_path):

@@ -48,7 +48,7 @@ def write_tiny_sequence(path: Path, name: str, seed: int) -> Path:
     order = np.argsort(t_all, kind="stable")
     T_w_c = np.stack([make_pose(np.eye(3), [0.05 * k, 0.01 * k, 0.0]) for k in range(len(FRAME_T))])
     with h5py.File(path, "w") as f:
-        w = SequenceWriter(f, K, W, H, {"dataset": "unit", "sequence": name, "source": "test"})
+        w = SequenceWriter(f, K, W, H, {"dataset": "mvsec", "sequence": name, "source": "test"})
         w.append_events(
             np.concatenate(xs)[order].astype(np.float32),
             np.concatenate(ys)[order].astype(np.float32),
@@ -105,6 +105,7 @@ def save_tiny_models(root: Path, num_bins: int) -> StudentInfo:
         feat_channels=student.feat_channels,
         detector_channels=16,
         stage_channels=(8, 8, 16),
+        dilations=student.dilations,
     )
     save_student(student, info, root / "student.pt")
     return info

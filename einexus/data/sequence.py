@@ -97,6 +97,7 @@ class Sequence:
     width: int
     height: int
     name: str
+    dataset: str  # "mvsec" or "ec": which benchmark's settings and tables the sequence belongs to
     image_t: np.ndarray
     depth_t: np.ndarray
     pose_t: np.ndarray
@@ -108,7 +109,7 @@ class Sequence:
     def open(cls, path: str | Path) -> Sequence:
         f = open_h5(path)
         try:
-            for key in ("K", "width", "height", "sequence"):
+            for key in ("K", "width", "height", "sequence", "dataset"):
                 if key not in f.attrs:
                     raise DataError(path, f"missing attribute '{key}'")
             for key, kind in (("events/x", "f"), ("events/y", "f"), ("events/t", "f"), ("events/p", "i")):
@@ -137,6 +138,7 @@ class Sequence:
                 width=width,
                 height=height,
                 name=str(f.attrs["sequence"]),
+                dataset=str(f.attrs["dataset"]),
                 image_t=times["images"],
                 depth_t=times["depth"],
                 pose_t=times["poses"],

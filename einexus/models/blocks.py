@@ -7,10 +7,15 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 
-def conv_relu_bn(c_in: int, c_out: int, padding: int) -> nn.Sequential:
-    """Conv3x3 -> ReLU -> BatchNorm (BN after ReLU, as SiLK and the authors' student); indices 0/1/2."""
+def conv_relu_bn(c_in: int, c_out: int, padding: int, dilation: int = 1) -> nn.Sequential:
+    """Conv3x3 -> ReLU -> BatchNorm (BN after ReLU, as SiLK and the authors' student); indices 0/1/2.
+
+    ``padding == dilation`` keeps the spatial size of a dilated conv as ``padding=1`` does an undilated one.
+    """
     return nn.Sequential(
-        nn.Conv2d(c_in, c_out, kernel_size=3, padding=padding), nn.ReLU(), nn.BatchNorm2d(c_out)
+        nn.Conv2d(c_in, c_out, kernel_size=3, padding=padding, dilation=dilation),
+        nn.ReLU(),
+        nn.BatchNorm2d(c_out),
     )
 
 

@@ -196,16 +196,24 @@ def finish_loading(model: ImageExtractor, weights_source: str, freeze: bool) -> 
     return model
 
 
-def read_model_file(path: str | Path, file_format: str, what: str, info_fields: set[str]) -> tuple[Any, dict]:
+def read_model_file(
+    path: str | Path,
+    file_format: str,
+    what: str,
+    info_fields: set[str],
+    optional_fields: frozenset[str] = frozenset(),
+) -> tuple[Any, dict]:
     """``(state dict, info dict)`` of an einexus model file ``{"format", "model", "info"}``.
 
-    One-line ``DataError`` when the file is not of ``file_format`` or its info lacks one of ``info_fields``.
+    One-line ``DataError`` when the file is not of ``file_format`` or its info lacks one of ``info_fields``
+    (other than ``optional_fields``, those older files may lack: the caller supplies their default) or has
+    a field not among them.
     """
     obj, _ = read_checkpoint(path)
     if not isinstance(obj, dict) or obj.get("format") != file_format:
         raise DataError(path, f"not an einexus {what} file (expected format '{file_format}')")
     raw = obj.get("info")
-    if not isinstance(raw, dict) or set(raw) != info_fields:
-        missing = sorted(info_fields - set(raw or {}))
+    if not isinstance(raw, dict) or not info_fields - optional_fields <= set(raw) <= info_fields:
+        missing = sorted(info_fields - optional_fields - set(raw or {}))
         raise DataError(path, f"{what} info is incomplete (missing {', '.join(missing) or 'nothing'})")
     return obj.get("model"), raw

@@ -2,10 +2,11 @@
 
 Architecture, as the authors' ``VGGExtractor`` / ``VGGExtractorNP`` (EI-Nexus ``core/modules/net``):
 
-- backbone: 4 stages of *two* VGG blocks, each block Conv3x3 (``padding=1``) -> ReLU -> BatchNorm, with
-  64, 64, 128, ``feat_channels`` (128) channels; for a stride-8 teacher (SuperPoint-like) a 2x2 max-pool
-  follows each of the first three stages (generally ``log2(stride)`` pools after the first stages), for a
-  stride-1 teacher (SiLK-like) there is no pooling and every map keeps the input resolution;
+- backbone: 4 stages of *two* VGG blocks, each block Conv3x3 (``padding=1``; ``dilation=padding=d`` where
+  dilated, see below) -> ReLU -> BatchNorm, with 64, 64, 128, ``feat_channels`` (128) channels; for a
+  stride-8 teacher (SuperPoint-like) a 2x2 max-pool follows each of the first three stages (generally
+  ``log2(stride)`` pools after the first stages), for a stride-1 teacher (SiLK-like) there is no pooling
+  and every map keeps the input resolution;
 - detector head: block Conv3x3 (128 -> 256) -> ReLU -> BN, then Conv1x1 (256 -> ``score_channels``) -> BN;
   ``score_channels`` is ``stride**2 + 1`` (cell positions + dustbin, 65 for SuperPoint) when ``stride > 1``
   and 1 (one logit per pixel) when ``stride == 1``;
@@ -14,6 +15,15 @@ Architecture, as the authors' ``VGGExtractor`` / ``VGGExtractorNP`` (EI-Nexus ``
 
 Parameter counts with a 16-bin voxel grid: 1,312,707 for the SuperPoint student (paper: 1.31 M) and
 1,098,755 for the SiLK student (paper: 1.10 M); BatchNorm running statistics are buffers, not counted.
+
+Dilation (an einexus addition; the authors' student has none): ``dilations`` gives each backbone conv a
+dilation ``d`` (one pair per stage, one number per conv), with ``padding=d`` so every map keeps its size and
+the weights, cost and parameter count stay those of the undilated net. It exists for full-resolution
+students of teachers whose descriptors depend on wide context: without pooling, the nine 3x3 convs of the
+stride-1 student (eight in the backbone, one in a head) see only 19x19 px (``1 + 2 * 9``), far less than
+DISK's U-Net, and a DISK student distilled with that field collapses towards one shared descriptor. Per-conv
+dilations ``[[1, 1], [1, 1], [2, 4], [8, 2]]`` widen it to 43x43 px (``1 + 2 * (1 + 1 + 1 + 1 + 2 + 4 + 8 +
+2 + 1)``); the heads' convs are never dilated. ``None`` means all ones, the paper's architecture.
 
 Outputs: the same dict keys as the teacher (``checkpoints.OUTPUT_KEYS``) with the same shapes, so that the
 distillation losses can compare them one to one. ``scores`` come from ``score_logits`` by the teacher kind's
@@ -43,11 +53,34 @@ STAGE_CHANNELS = (64, 64, 128)  # the fourth stage has ``feat_channels`` channel
 FEATURE_CHANNELS = 128
 DETECTOR_CHANNELS = 256
 SUPPORTED_STRIDES = (1, 2, 4, 8)  # one 2x2 max-pool per factor 2, after the first stages (at most 3)
+NUM_STAGES = len(STAGE_CHANNELS) + 1
+NO_DILATION = ((1, 1),) * NUM_STAGES  # the paper's student: no backbone conv is dilated
 
 
 def score_channels_for(stride: int) -> int:
     """Detector output channels: one per cell pixel plus a dustbin for ``stride > 1``, else one logit."""
     return stride * stride + 1 if stride > 1 else 1
+
+
+def check_dilations(dilations: Sequence[Sequence[int]] | None, name: str) -> tuple[tuple[int, int], ...]:
+    """``dilations`` as a tuple of per-stage pairs (``None``: all ones); a one-line EinexusError if bad."""
+    if dilations is None:
+        return NO_DILATION
+
+    def positive(value: object) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+    if not (
+        isinstance(dilations, list | tuple)
+        and len(dilations) == NUM_STAGES
+        and all(isinstance(pair, list | tuple) and len(pair) == 2 for pair in dilations)
+        and all(positive(d) for pair in dilations for d in pair)
+    ):
+        raise EinexusError(
+            f"{name}: dilations need one pair of positive integers per stage ({NUM_STAGES} pairs), "
+            f"got {' '.join(repr(dilations).split())}"
+        )
+    return tuple((int(a), int(b)) for a, b in dilations)
 
 
 class EventExtractor(nn.Module):
@@ -66,6 +99,7 @@ class EventExtractor(nn.Module):
         detector_channels: int = DETECTOR_CHANNELS,
         name: str = "event-extractor",
         stage_channels: tuple[int, ...] = STAGE_CHANNELS,
+        dilations: tuple[tuple[int, int], ...] | None = None,
     ) -> None:
         super().__init__()
         for label, value in (
@@ -95,11 +129,16 @@ class EventExtractor(nn.Module):
                 f"{name}: stage_channels needs {len(STAGE_CHANNELS)} widths, got {list(stage_channels)}"
             )
         self.stage_channels = tuple(stage_channels)
+        self.dilations = check_dilations(dilations, name)
         self.detector_channels = detector_channels
         channels = (*stage_channels, feat_channels)
         stages = []
-        for c_in, c_out in zip((in_channels, *channels[:-1]), channels, strict=True):
-            stages.append(nn.Sequential(conv_relu_bn(c_in, c_out, 1), conv_relu_bn(c_out, c_out, 1)))
+        for c_in, c_out, (d1, d2) in zip(
+            (in_channels, *channels[:-1]), channels, self.dilations, strict=True
+        ):
+            stages.append(
+                nn.Sequential(conv_relu_bn(c_in, c_out, d1, d1), conv_relu_bn(c_out, c_out, d2, d2))
+            )
         self.stages = nn.ModuleList(stages)
         self.detector_head = ConvHead(feat_channels, detector_channels, self.score_channels, padding=1)
         self.descriptor_head = ConvHead(feat_channels, descriptor_dim, descriptor_dim, padding=1)
@@ -112,6 +151,7 @@ class EventExtractor(nn.Module):
         feat_channels: int | None = None,
         stage_channels: tuple[int, ...] = STAGE_CHANNELS,
         detector_channels: int = DETECTOR_CHANNELS,
+        dilations: tuple[tuple[int, int], ...] | None = None,
     ) -> EventExtractor:
         """A student whose outputs have the teacher's keys and shapes (stride, descriptor and score sizes).
 
@@ -119,6 +159,7 @@ class EventExtractor(nn.Module):
         ``feature_channels`` (128 for SuperPoint conv4b and SiLK, 80 for DISK).
         ``stage_channels`` and ``detector_channels`` are the widths that do not meet the teacher; the paper's
         are the defaults, and a CPU preset may narrow them (the full-resolution students cost most).
+        ``dilations`` (one pair per stage, ``None`` = all ones) widen the receptive field (module docstring).
         """
         if feat_channels is None:
             feat_channels = teacher.feature_channels
@@ -130,6 +171,7 @@ class EventExtractor(nn.Module):
             detector_channels=detector_channels,
             name=f"event-{teacher.name}",
             stage_channels=tuple(stage_channels),
+            dilations=dilations,
         )
 
     def set_score_statistics(self, mean: Sequence[float], std: Sequence[float]) -> None:

@@ -4,6 +4,10 @@
 ``{"format": "einexus-event-extractor", "model": state_dict, "info": StudentInfo as a dict}``. The info
 carries the architecture (so the student is rebuilt without its teacher), the event input it was trained
 on (representation, bins, Δt) and both weight labels: the teacher's and the student's own.
+
+The architecture includes the backbone convs' ``dilations``, which the state dict cannot show (a dilated
+conv has the weights of an undilated one). Files written before dilation existed have no ``dilations``
+key; they are read as all ones, the only architecture there was then.
 """
 
 from __future__ import annotations
@@ -13,10 +17,10 @@ from pathlib import Path
 
 import torch
 
-from einexus.errors import DataError
+from einexus.errors import DataError, EinexusError
 from einexus.io import atomic_path
 from einexus.models.checkpoints import read_model_file
-from einexus.models.event_extractor import EventExtractor
+from einexus.models.event_extractor import NO_DILATION, EventExtractor
 
 FILE_FORMAT = "einexus-event-extractor"
 
@@ -37,6 +41,7 @@ class StudentInfo:
     feat_channels: int
     detector_channels: int
     stage_channels: tuple[int, ...]
+    dilations: tuple[tuple[int, int], ...]  # per backbone stage, one per conv (1 = undilated)
 
     def build(self) -> EventExtractor:
         """A fresh student with this architecture."""
@@ -48,6 +53,7 @@ class StudentInfo:
             detector_channels=self.detector_channels,
             name=f"event-{self.extractor}",
             stage_channels=self.stage_channels,
+            dilations=self.dilations,
         )
 
 
@@ -60,11 +66,30 @@ def save_student(model: EventExtractor, info: StudentInfo, path: str | Path) -> 
 
 def load_student(path: str | Path) -> tuple[EventExtractor, StudentInfo]:
     """The frozen student (eval mode, no gradients) and its info; one-line DataError for a bad file."""
-    state, raw = read_model_file(path, FILE_FORMAT, "event-extractor", {f.name for f in fields(StudentInfo)})
-    info = StudentInfo(
-        **{**raw, "losses": tuple(raw["losses"]), "stage_channels": tuple(raw["stage_channels"])}
+    state, raw = read_model_file(
+        path,
+        FILE_FORMAT,
+        "event-extractor",
+        {f.name for f in fields(StudentInfo)},
+        optional_fields=frozenset({"dilations"}),
     )
-    model = info.build()
+    # A file from before dilation existed has no "dilations": its student had none (all ones). The weights
+    # would load into a dilated net just as well, so the default must be this explicit one, not a guess.
+    dilations = raw.get("dilations", NO_DILATION)
+    if isinstance(dilations, list | tuple):  # torch.save keeps tuples, but a hand-made file may hold lists
+        dilations = tuple(tuple(pair) if isinstance(pair, list | tuple) else pair for pair in dilations)
+    info = StudentInfo(
+        **{
+            **raw,
+            "losses": tuple(raw["losses"]),
+            "stage_channels": tuple(raw["stage_channels"]),
+            "dilations": dilations,
+        }
+    )
+    try:
+        model = info.build()
+    except EinexusError as error:
+        raise DataError(path, f"bad recorded architecture ({error})") from None
     try:
         model.load_state_dict(state, strict=True)
     except (RuntimeError, KeyError, TypeError) as error:

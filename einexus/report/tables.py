@@ -112,6 +112,7 @@ class TableSpec:
 
     name: str
     title: str
+    dataset: str  # the summaries' dataset (mvsec, ec): a table never mixes benchmarks
     task: str
     count_column: str  # what num_items counts: pairs or frames
     paper_metrics: tuple[str, ...]  # shown with the paper's value
@@ -169,9 +170,8 @@ def _loss_identity(s: Summary) -> dict[str, Any]:
     }
 
 
-IDENTITY_COLUMNS = {
-    "rpe_mvsec": ("extractor", "modality", "method", "matcher", "weights"),
-}
+RPE_IDENTITY = ("extractor", "modality", "method", "matcher", "weights")
+IDENTITY_COLUMNS = {"rpe_mvsec": RPE_IDENTITY, "rpe_ec": RPE_IDENTITY}  # the tables that take not-run rows
 
 
 def _extractor_rank(s: Summary) -> int:
@@ -180,26 +180,45 @@ def _extractor_rank(s: Summary) -> int:
 
 SIMILARITY_PAPER = ("repeatability@1", "repeatability@3", "vdd@1", "vdd@3", "vda@1", "vda@3")
 ABLATION_METRICS = ("repeatability@1", "vdd@1", "vda@1")
+MMA_HE_PAPER = tuple(
+    m for m in TASK_METRICS["similarity"] if m.startswith(("mma@", "mr", "he_"))
+)  # mma@{1,3}, mr, he_inlier, he_ratio@{3,5,10}, he_auc@{3,5,10}
+# The supplement's EC table names its reconstruction row "E2VID"; everywhere else the paper's baseline is
+# E2VID+ (Stoffregen et al.'s retraining), the network einexus runs, so that row is read as E2VID+.
+REFERENCE_ALIASES = {"e2vid": "e2vid+"}
+
+
+def _reference_method(value: Any) -> str:
+    return REFERENCE_ALIASES.get(_norm(value), _norm(value))
+
+
+def _rpe_spec(name: str, title: str, dataset: str) -> TableSpec:
+    """Tables 2 and 3: one row per (extractor, method, matcher)."""
+    return TableSpec(
+        name=name,
+        title=title,
+        dataset=dataset,
+        task="rpe",
+        count_column="num_pairs",
+        paper_metrics=TASK_METRICS["rpe"],
+        extra_metrics=(),
+        identity=_rpe_identity,
+        key_columns=("extractor", "method", "matcher"),
+        order=lambda s: (_extractor_rank(s), method_rank(s.method), _rank(s.matcher, MATCHER_ORDER)),
+        paper_key=lambda s: (_norm(extractor_name(s)), _norm(s.method), _norm(s.matcher)),
+        reference_key=lambda r: (_norm(r["extractor"]), _norm(r["method"]), _norm(r["matcher"])),
+    )
+
 
 TABLES: dict[str, TableSpec] = {
     spec.name: spec
     for spec in (
-        TableSpec(
-            name="rpe_mvsec",
-            title="Table 2: relative pose estimation on MVSEC-RPE",
-            task="rpe",
-            count_column="num_pairs",
-            paper_metrics=TASK_METRICS["rpe"],
-            extra_metrics=(),
-            identity=_rpe_identity,
-            key_columns=("extractor", "method", "matcher"),
-            order=lambda s: (_extractor_rank(s), method_rank(s.method), _rank(s.matcher, MATCHER_ORDER)),
-            paper_key=lambda s: (_norm(extractor_name(s)), _norm(s.method), _norm(s.matcher)),
-            reference_key=lambda r: (_norm(r["extractor"]), _norm(r["method"]), _norm(r["matcher"])),
-        ),
+        _rpe_spec("rpe_mvsec", "Table 2: relative pose estimation on MVSEC-RPE", "mvsec"),
+        _rpe_spec("rpe_ec", "Table 3: relative pose estimation on EC-RPE", "ec"),
         TableSpec(
             name="similarity",
             title="Table 1: keypoint and descriptor similarity on MVSEC",
+            dataset="mvsec",
             task="similarity",
             count_column="num_frames",
             paper_metrics=SIMILARITY_PAPER,
@@ -213,6 +232,7 @@ TABLES: dict[str, TableSpec] = {
         TableSpec(
             name="representation",
             title="Table 4: event representations (SuperPoint)",
+            dataset="mvsec",
             task="similarity",
             count_column="num_frames",
             paper_metrics=ABLATION_METRICS,
@@ -230,6 +250,7 @@ TABLES: dict[str, TableSpec] = {
         TableSpec(
             name="loss_ablation",
             title="Table 5: loss ablation (SuperPoint)",
+            dataset="mvsec",
             task="similarity",
             count_column="num_frames",
             paper_metrics=ABLATION_METRICS,
@@ -239,6 +260,20 @@ TABLES: dict[str, TableSpec] = {
             order=lambda s: _loss_order(loss_flags(s), s),
             paper_key=lambda s: tuple(loss_flags(s).values()) if _is_superpoint_ours(s) else None,
             reference_key=lambda r: (int(r["l_feats"]), int(r["l_score"]), int(r["l_desc"])),
+        ),
+        TableSpec(
+            name="mma_he_ec",
+            title="Supplement: MMA, MR and homography estimation on EC (events and frame at one time)",
+            dataset="ec",
+            task="similarity",
+            count_column="num_frames",
+            paper_metrics=MMA_HE_PAPER,
+            extra_metrics=(),
+            identity=_similarity_identity,
+            key_columns=("extractor", "method"),
+            order=lambda s: (_extractor_rank(s), method_rank(s.method)),
+            paper_key=lambda s: (_norm(extractor_name(s)), _norm(s.method)),
+            reference_key=lambda r: (_norm(r["extractor"]), _reference_method(r["method"])),
         ),
     )
 }
@@ -323,11 +358,13 @@ def build_table(name: str, summaries: list[Summary], not_run: tuple[NotRun, ...]
     """Table ``name`` from validated summaries, ordered, the paper's values beside the reproduced ones;
     ``not_run`` rows follow, with their reason in the weights column and no numbers."""
     spec = table_spec(name)
-    if not_run and spec.name != "rpe_mvsec":
+    if not_run and spec.name not in IDENTITY_COLUMNS:
         raise EinexusError(f"table '{name}' takes no not-run rows")
     for s in summaries:
         if s.task != spec.task:
             raise DataError(s.path, f"task is '{s.task}', table '{name}' needs '{spec.task}' summaries")
+        if s.dataset != spec.dataset:
+            raise DataError(s.path, f"dataset is '{s.dataset}', table '{name}' is on '{spec.dataset}'")
     check_unique(summaries, lambda s: tuple(spec.identity(s)[c] for c in spec.key_columns), "row")
     paper = paper_lookup(load_reference(name), spec.reference_key, spec.paper_metrics, name)
     rows = []

@@ -9,6 +9,9 @@ A job evaluates one method with one image extractor E_I at one inference window 
   network reconstructed from the events at that time (``einexus.steps.reconstruction``), matched by the
   image-image pipeline (MNN, or the Image-Image LightGlue).
 
+The dataset (``mvsec`` or ``ec``) is the test sequences' own (``Sequence.dataset``): EC's jobs are these
+same steps on EC's sequences, with EC's settings in ``params`` (``einexus.config.ec_view``).
+
 Side 1 is always E_I on the other frame. Ours and Teacher on events restrict detection to the 3x3-dilated
 event mask; a reconstruction is a whole frame, so a baseline detects anywhere, as on a frame.
 
@@ -57,7 +60,6 @@ from einexus.report.figure_matches import MatchPanel, match_labels, plot_matches
 from einexus.report.figure_pairs import event_image
 from einexus.tracking import job_run
 
-DATASET = "mvsec"
 OURS, TEACHER_ON_EVENTS, IMAGE_IMAGE = "Ours", "Teacher on events", "Image-Image"
 METHODS = (IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS)
 BASELINES = tuple(RECONSTRUCTION_NAMES.values())
@@ -166,6 +168,7 @@ class Evaluator:
     matcher_info: MatcherInfo | None
     min_matches: int
     infer_dt_ms: int | None
+    dataset: str
     reconstructed: ImageFeatureStore | None = None  # a baseline's side 0: E_I on the reconstructions
 
     @classmethod
@@ -178,6 +181,7 @@ class Evaluator:
         image_features_file: Path,
         student_file: Path | None,
         infer_dt_ms: int,
+        dataset: str,
         matcher_file: Path | None = None,
         image_size: tuple[int, int] = (0, 0),
         reconstructed_file: Path | None = None,
@@ -210,6 +214,7 @@ class Evaluator:
             matcher_info=models.matcher_info,
             min_matches=int(evaluation.get("min_matches", 5)),
             infer_dt_ms=dt,
+            dataset=dataset,
             reconstructed=reconstructed,
         )
 
@@ -262,7 +267,7 @@ class Evaluator:
         """The descriptive summary columns; empty where not applicable."""
         info = self.info
         meta = {
-            "dataset": DATASET,
+            "dataset": self.dataset,
             "task": task,
             "extractor": self.extractor,
             "method": self.method,
@@ -297,7 +302,7 @@ class Evaluator:
         """MLflow params of the job ("none" for what does not apply)."""
         meta = self.describe(task)
         return {
-            "dataset": DATASET,
+            "dataset": self.dataset,
             "task": task,
             "extractor": self.extractor,
             "method": self.method,
@@ -315,7 +320,7 @@ class Evaluator:
         }
 
     def run_name(self, task: str) -> str:
-        parts = [task, self.extractor, self.method.lower().replace(" ", "_").replace("-", "_")]
+        parts = [self.dataset, task, self.extractor, self.method.lower().replace(" ", "_").replace("-", "_")]
         if self.info is not None:
             parts.append(f"{self.info.representation}_dt{self.info.dt_ms}_{'+'.join(self.info.losses)}")
         if self.infer_dt_ms is not None:
@@ -423,6 +428,14 @@ def image_size_of(seqs: dict[str, Sequence]) -> tuple[int, int]:
     return sizes.pop()
 
 
+def dataset_of(seqs: dict[str, Sequence]) -> str:
+    """The one dataset of the test sequences: a job's rows belong to one benchmark's tables."""
+    datasets = {seq.dataset for seq in seqs.values()}
+    if len(datasets) != 1:
+        raise EinexusError(f"the test sequences come from several datasets ({sorted(datasets)}), not one")
+    return datasets.pop()
+
+
 def open_rpe(
     stack: contextlib.ExitStack,
     params: dict,
@@ -447,6 +460,7 @@ def open_rpe(
         image_features_file,
         student_file,
         infer_dt_ms,
+        dataset_of(seqs),
         matcher_file,
         size,
         reconstructed_file,
@@ -470,7 +484,7 @@ def rpe_step(
     matcher_file: Path | None = None,
     reconstructed_file: Path | None = None,
 ) -> None:
-    """Relative pose estimation on the MVSEC-RPE pairs: per-pair CSV ``out``, one-row ``summary``.
+    """Relative pose estimation on the pairs (MVSEC-RPE or EC-RPE): per-pair CSV ``out``, one-row ``summary``.
 
     ``matcher_file``: a trained LightGlue (``matcher_io``) instead of the configured MNN.
     ``reconstructed_file``: a baseline's store of E_I on its reconstructions (``reconstructed_features_step``
@@ -568,15 +582,15 @@ def similarity_step(
 ) -> None:
     """Event-vs-image similarity on frames of the test sequences: per-frame CSV ``out``, ``summary``."""
     task = "similarity"
-    ev = Evaluator.load(
-        params, task, method, extractor_file, image_features_file, student_file, infer_dt_ms,
-        reconstructed_file=reconstructed_file,
-    )  # fmt: skip
     seed = params.get("seed")
     tags = {"rule": f"evaluate_{task}", **provenance(params, seed)}
     with contextlib.ExitStack() as stack:
-        stack.callback(ev.close)
         seqs = open_sequences(stack, sequences)
+        ev = Evaluator.load(
+            params, task, method, extractor_file, image_features_file, student_file, infer_dt_ms,
+            dataset_of(seqs), reconstructed_file=reconstructed_file,
+        )  # fmt: skip
+        stack.callback(ev.close)
         frames = similarity_frames(params, seqs)
         with job_run("evaluate", ev.run_name(task), ev.run_params(params, task), tags, run_id) as run:
             items = evaluate_similarity(ev, frames, seqs)

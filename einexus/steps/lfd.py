@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 
 from einexus.errors import EinexusError
-from einexus.models.event_extractor import EventExtractor
+from einexus.models.event_extractor import NO_DILATION, EventExtractor
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import StudentInfo, save_student
 from einexus.provenance import provenance
@@ -96,12 +96,14 @@ def lfd_step(
         lfd["num_bins"],
         stage_channels=tuple(student_cfg["stage_channels"]),
         detector_channels=student_cfg["detector_channels"],
+        dilations=lfd["student"]["dilations"].get(name),  # extractors not listed: no dilation
     )
     steps = train.epochs * (cache.num_views // train.batch)
+    dilated = "" if student.dilations == NO_DILATION else f", dilations {list(map(list, student.dilations))}"
     info = StudentInfo(
         extractor=name,
         teacher_source=teacher.weights_source,
-        student_source=f"trained:einexus LFD, {steps} steps, seed {seed}",
+        student_source=f"trained:einexus LFD, {steps} steps, seed {seed}{dilated}",
         representation=representation,
         num_bins=lfd["num_bins"],
         dt_ms=dt_ms,
@@ -111,6 +113,7 @@ def lfd_step(
         feat_channels=student.feat_channels,
         detector_channels=student.detector_channels,
         stage_channels=student.stage_channels,
+        dilations=student.dilations,
     )
     run_params = {
         "extractor": name,

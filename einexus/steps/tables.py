@@ -20,7 +20,7 @@ def table_step(
     run_id: Path,
     not_run: tuple[str, ...] = (),
 ) -> None:
-    """Table ``table`` (rpe_mvsec, similarity, representation, loss_ablation) as CSV and Markdown.
+    """Table ``table`` (one of ``report.tables.TABLES``) as CSV and Markdown.
 
     ``not_run``: ``extractor|method|matcher|reason`` rows the workflow could not produce.
     """

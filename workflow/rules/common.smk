@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from einexus import __version__
-from einexus.config import resolve
+from einexus.config import ec_view, resolve
 from einexus.data.ec import TEXT_FILES as EC_TEXT_FILES
 from einexus.data.mvsec import scene_of
 from einexus.errors import ConfigError
@@ -31,9 +31,14 @@ MVSEC_TEST = CFG["mvsec"]["test"]
 MVSEC_PAIRS = "data/benchmarks/mvsec_rpe.csv"
 MVSEC_TRAIN_PAIRS = "data/benchmarks/mvsec_train_pairs.csv"
 IMAGE_FEATURES = "data/features/mvsec/{extractor}_images.h5"
+EC_IMAGE_FEATURES = "data/features/ec/{extractor}_images.h5"
 EC_RAW = CFG["ec"]["raw_dir"]
+EC_TRAIN = CFG["ec"]["train"]
 EC_TEST = CFG["ec"]["test"]
 EC_PAIRS = "data/benchmarks/ec_rpe.csv"
+EC_CFG = ec_view(CFG)  # what EC's distillation and evaluation jobs read: EC's window and top-k
+EC_EXTRACTORS = CFG["ec"]["extractors"]
+EC_DT_MS = EC_CFG["lfd"]["dt_ms"]
 
 
 wildcard_constraints:
@@ -77,11 +82,16 @@ def ec_rectified(sequence):
     return f"data/rectified/ec/{sequence}.h5"
 
 
-def params_json(*sections):
+def params_json(*sections, view=CFG):
     """The config slice a job uses, with the package version so that a new release reruns it."""
     return json.dumps(
-        {"einexus_version": __version__, "seed": CFG["seed"], **{s: CFG[s] for s in sections}}, sort_keys=True
+        {"einexus_version": __version__, "seed": view["seed"], **{s: view[s] for s in sections}}, sort_keys=True
     )
+
+
+def ec_params_json(*sections):
+    """``params_json`` of EC's view of the config (``einexus.config.ec_view``)."""
+    return params_json(*sections, view=EC_CFG)
 
 
 def params_json_of(*paths):
@@ -111,20 +121,21 @@ def student_id(representation, dt_ms, losses):
     return f"{representation}_dt{dt_ms}_{losses}"
 
 
-def student(extractor, sid):
-    return f"models/lfd/mvsec/{extractor}/{sid}.pt"
+def student(extractor, sid, dataset="mvsec"):
+    return f"models/lfd/{dataset}/{extractor}/{sid}.pt"
 
 
 LFD = CFG["lfd"]
 ABLATION = LFD["ablations"]
 MAIN_STUDENT = student_id(LFD["representation"], LFD["dt_ms"], LFD["losses"])
+EC_STUDENT = student_id(LFD["representation"], EC_DT_MS, LFD["losses"])  # the same student at EC's window
 # RPE reads events over the benchmark's window; similarity runs at every configured inference window.
 RPE_DT_MS = round(CFG["benchmark"]["mvsec"]["event_dt_s"] * 1000)
 SIM_DT_MS = CFG["evaluation"]["similarity"]["infer_dt_ms"]
 
 
-def rpe_summary(extractor, method, matcher_slug="mnn"):
-    return f"results/eval/mvsec/rpe/{extractor}/{method}_{matcher_slug}.summary.csv"
+def rpe_summary(extractor, method, matcher_slug="mnn", dataset="mvsec"):
+    return f"results/eval/{dataset}/rpe/{extractor}/{method}_{matcher_slug}.summary.csv"
 
 
 LG = CFG["lightglue"]
@@ -173,17 +184,17 @@ def lightglue_init_from(extractor, method, init):
     return f"--init-from {shlex.quote(source)}" if source else ""
 
 
-def similarity_summary(extractor, method, infer_dt_ms):
-    return f"results/eval/mvsec/similarity/{extractor}/{method}_infer{infer_dt_ms}_mnn.summary.csv"
+def similarity_summary(extractor, method, infer_dt_ms, dataset="mvsec"):
+    return f"results/eval/{dataset}/similarity/{extractor}/{method}_infer{infer_dt_ms}_mnn.summary.csv"
 
 
 def ours_similarity_summary(extractor, representation, dt_ms, losses, infer_dt_ms):
     return similarity_summary(extractor, f"ours-{student_id(representation, dt_ms, losses)}", infer_dt_ms)
 
 
-def eval_outputs(task, stem):
+def eval_outputs(task, stem, dataset="mvsec"):
     """The three outputs of an evaluation job; ``stem`` may hold wildcards."""
-    base = f"results/eval/mvsec/{task}/{{extractor}}/{stem}"
+    base = f"results/eval/{dataset}/{task}/{{extractor}}/{stem}"
     return {"per_item": f"{base}.csv", "summary": f"{base}.summary.csv", "run_id": f"{base}.csv.run_id"}
 
 
@@ -191,6 +202,7 @@ BASE = CFG["baselines"]
 TRAINABLE_BASELINES = ["e2vid_plus", "hypere2vid"]  # FireNet runs only with its official weights
 FIRENET_DOWNLOAD = "models/reconstruction/firenet_official.pth"
 RECONSTRUCTED_FEATURES = "data/features/mvsec/{extractor}_{baseline}.h5"
+EC_RECONSTRUCTED_FEATURES = "data/features/ec/{extractor}_{baseline}.h5"
 
 
 def reconstruction_weights(baseline):
@@ -206,13 +218,13 @@ SKIPPED_BASELINES = [b for b in BASE["methods"] if b not in RUN_BASELINES]
 TIMED_WITH = CFG["inference_time"]["baselines"]  # the extractor each baseline's latency is measured with
 
 
-def reconstructed(baseline, sequence):
-    return f"data/reconstructed/mvsec/{baseline}/{sequence}.h5"
+def reconstructed(baseline, sequence, dataset="mvsec"):
+    return f"data/reconstructed/{dataset}/{baseline}/{sequence}.h5"
 
 
-def baseline_similarity_summary(extractor, baseline):
+def baseline_similarity_summary(extractor, baseline, dataset="mvsec"):
     """A reconstruction does not depend on an inference window: one similarity job per baseline."""
-    return f"results/eval/mvsec/similarity/{extractor}/{baseline}_mnn.summary.csv"
+    return f"results/eval/{dataset}/similarity/{extractor}/{baseline}_mnn.summary.csv"
 
 
 def image_image_matcher_slugs(extractor):

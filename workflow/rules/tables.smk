@@ -24,6 +24,16 @@ TABLES = {
         "loss_ablation",
         [ours_similarity_summary(ABLATION["extractor"], LFD["representation"], LFD["dt_ms"], l, LFD["dt_ms"]) for l in ABLATION["losses"]],
     ),
+    "table_ec_rpe": (
+        "rpe_ec",
+        [rpe_summary(e, m, dataset="ec") for e in EC_EXTRACTORS for m in ("image-image", f"ours-{EC_STUDENT}")]
+        + [rpe_summary(e, b, dataset="ec") for e in EC_EXTRACTORS for b in RUN_BASELINES],
+    ),
+    "table_mma_he_ec": (
+        "mma_he_ec",
+        [similarity_summary(e, f"ours-{EC_STUDENT}", EC_DT_MS, "ec") for e in EC_EXTRACTORS]
+        + [baseline_similarity_summary(e, b, "ec") for e in EC_EXTRACTORS for b in RUN_BASELINES],
+    ),
 }
 # Rows the workflow cannot produce offline, shown with their reason (einexus.report.tables.NotRun).
 NOT_RUN = {
@@ -39,6 +49,12 @@ NOT_RUN = {
         for e in EXTRACTORS
         for b in SKIPPED_BASELINES
         for m in ["MNN", "LG (f.s.)", "LG (f.t.)"][: 1 + len(image_image_matcher_slugs(e))]
+    ],
+    "table_ec_rpe": [
+        f"{e}|{RECONSTRUCTION_NAMES[b]}|MNN|no {RECONSTRUCTION_NAMES[b]} weights offline (baselines.weights.{b}: "
+        "a path, or download with internet)"
+        for e in EC_EXTRACTORS
+        for b in SKIPPED_BASELINES
     ],
 }
 TEMPORAL_INPUTS = [

@@ -54,6 +54,11 @@ definitions:
     properties:
       stage_channels: {type: array, minItems: 3, maxItems: 3, items: {type: integer, minimum: 1}}
       detector_channels: {type: integer, minimum: 1}
+  student_dilations:  # EventExtractor's dilations: one pair per backbone stage, one per conv
+    type: array
+    minItems: 4
+    maxItems: 4
+    items: {type: array, minItems: 2, maxItems: 2, items: {type: integer, minimum: 1}}
   sequence_list:
     type: array
     minItems: 1
@@ -122,7 +127,7 @@ properties:
   ec:
     type: object
     additionalProperties: false
-    required: [source, raw_dir, url, checksums, train, test, crop, event_dt_s, k, synthetic]
+    required: [source, raw_dir, url, checksums, train, test, crop, event_dt_s, k, extractors, lfd_crop, synthetic]
     properties:
       source: {type: string, enum: [synthetic, real]}
       raw_dir: {type: string}
@@ -135,6 +140,15 @@ properties:
         additionalProperties: {$ref: "#/definitions/crop"}
       event_dt_s: {type: number, exclusiveMinimum: 0, maximum: 10}
       k: {type: integer, minimum: 1}
+      extractors:
+        type: array
+        minItems: 1
+        uniqueItems: true
+        items: {type: string, enum: [superpoint, silk, disk]}
+      lfd_crop:
+        oneOf:
+          - {type: "null"}
+          - {$ref: "#/definitions/per_kind_int"}
       synthetic:
         type: object
         additionalProperties: false
@@ -320,10 +334,17 @@ properties:
       student:
         type: object
         additionalProperties: false
-        required: [pooled, full_resolution]
+        required: [pooled, full_resolution, dilations]
         properties:
           pooled: {$ref: "#/definitions/student_width"}
           full_resolution: {$ref: "#/definitions/student_width"}
+          dilations:  # extractor -> its student's dilations; extractors not listed have none
+            type: object
+            additionalProperties: false
+            properties:
+              superpoint: {$ref: "#/definitions/student_dilations"}
+              silk: {$ref: "#/definitions/student_dilations"}
+              disk: {$ref: "#/definitions/student_dilations"}
       ablations:
         type: object
         additionalProperties: false
