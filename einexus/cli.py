@@ -11,11 +11,10 @@ import json
 import sys
 from pathlib import Path
 
+from einexus.baseline_names import BASELINES, TRAINABLE_BASELINES
 from einexus.errors import UNWRITABLE, EinexusError, os_error_line
 
-# the keys of models.reconstruction.RECONSTRUCTION_METHODS, spelled out so that parsing imports no torch
-BASELINE_CHOICES = ("e2vid_plus", "hypere2vid", "firenet")
-METHOD_CHOICES = ("image-image", "teacher-events", "ours", *BASELINE_CHOICES)
+METHOD_CHOICES = ("image-image", "teacher-events", "ours", *BASELINES)
 
 
 def _params(text: str) -> dict:
@@ -614,7 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--extractor-files", type=Path, nargs="+", required=True)
     p.add_argument("--students", type=Path, nargs="+", required=True, help="one per extractor file")
     p.add_argument("--matcher-files", type=Path, nargs="+", required=True, help="each student's LightGlue")
-    p.add_argument("--baselines", nargs="*", default=[], choices=BASELINE_CHOICES, help="baselines to time")
+    p.add_argument("--baselines", nargs="*", default=[], choices=BASELINES, help="baselines to time")
     p.add_argument("--baseline-weights", type=Path, nargs="*", default=[], help="one per baseline")
     p.add_argument("--baseline-extractor-files", type=Path, nargs="*", default=[], help="one per baseline")
     p.add_argument("--baseline-matcher-files", type=Path, nargs="*", default=[], help="Image-Image LightGlue")
@@ -630,14 +629,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("train-reconstruction", _cmd_train_reconstruction, "train E2VID+ or HyperE2VID on frames")
     p.add_argument("--params", required=True)
-    p.add_argument("--method", required=True, choices=("e2vid_plus", "hypere2vid"))
+    p.add_argument("--method", required=True, choices=TRAINABLE_BASELINES)
     p.add_argument("--sequences", type=Path, nargs="+", required=True, help="rectified training sequences")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
 
     p = add("reconstruct", _cmd_reconstruct, "a baseline's video of one sequence, one frame per image")
     p.add_argument("--params", required=True)
-    p.add_argument("--method", required=True, choices=BASELINE_CHOICES)
+    p.add_argument("--method", required=True, choices=BASELINES)
     p.add_argument("--weights", type=Path, required=True)
     p.add_argument("--sequence", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True)

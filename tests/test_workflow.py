@@ -92,12 +92,13 @@ def test_lfd_runs_share_the_param_names_that_ablations_are_compared_by(smoke_run
     params: dict[str, dict[str, str]] = {}
     for run, key, value in rows:
         params.setdefault(run, {})[key] = value
-    assert len(params) == 6  # 3 main students + one representation, one loss and one dt ablation (smoke)
+    # 3 main students, a representation, a loss and a dt ablation (smoke), and SuperPoint's and SiLK's on EC
+    assert len(params) == 8
     names = {"extractor", "representation", "dt_ms", "losses", "weights_source"}
     assert all(names <= set(p) for p in params.values())
     assert {p["losses"] for p in params.values()} == {"score", "feats+score+desc"}
     assert {p["representation"] for p in params.values()} == {"voxel", "stack"}
-    assert {p["dt_ms"] for p in params.values()} == {"200", "400"}
+    assert {p["dt_ms"] for p in params.values()} == {"40", "200", "400"}
 
 
 EXTRACTOR_NAMES = ("SuperPoint", "SiLK", "DISK")
@@ -153,6 +154,30 @@ def test_tables_name_their_weights_and_come_from_recorded_runs(smoke_run):
     for name in ("superpoint", "silk", "disk"):
         report = pd.read_csv(smoke_run / f"results/extractors/{name}_homography.csv")
         assert {"sift", "orb"} <= set(report["method"].str.lower())
+
+
+def test_ec_tables_come_from_ec_runs_at_ecs_window(smoke_run):
+    rpe = pd.read_csv(smoke_run / "results/table_ec_rpe.csv")
+    ran = rpe[~rpe["weights"].str.startswith("not run:")]
+    # {SuperPoint, SiLK} x {Image-Image, each baseline, Ours}, MNN only (Table 3)
+    assert sorted(zip(ran["extractor"], ran["method"], strict=True)) == sorted(
+        (e, m) for e in ("SuperPoint", "SiLK") for m in ("Image-Image", "Ours", *BASELINES)
+    )
+    assert set(rpe["matcher"]) == {"MNN"} and (ran["num_pairs"] == 12).all()
+    ours = ran[ran["method"] == "Ours"]
+    assert ours["weights"].str.contains("student: trained:einexus LFD").all()
+    assert rpe.loc[rpe["method"] == "Image-Image", "rpe_auc@20_paper"].tolist() == [15.56, 15.63]  # Table 3
+    mma = pd.read_csv(smoke_run / "results/table_mma_he_ec.csv")
+    assert sorted(zip(mma["extractor"], mma["method"], strict=True)) == sorted(
+        (e, m) for e in ("SuperPoint", "SiLK") for m in ("Ours", *BASELINES)
+    )
+    assert mma["mma@3"].between(0, 1).all() and mma["mr"].between(0, 1).all()
+    student = "voxel_dt40_feats+score+desc"
+    summary = smoke_run / f"results/eval/ec/similarity/superpoint/ours-{student}_infer40_mnn.summary.csv"
+    row = pd.read_csv(summary).iloc[0]
+    assert (row["dataset"], row["train_dt_ms"], row["infer_dt_ms"]) == ("ec", 40, 40)
+    assert (smoke_run / f"models/lfd/ec/superpoint/{student}.pt").exists()
+    assert not (smoke_run / f"models/lfd/mvsec/superpoint/{student}.pt").exists()
 
 
 def test_reconstructions_are_shown_and_their_quality_recorded(smoke_run):

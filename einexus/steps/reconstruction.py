@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from einexus.baseline_names import TRAINABLE_BASELINES
 from einexus.data.download import RemoteFile, fetch
 from einexus.data.reconstructed import Reconstruction, write_reconstruction
 from einexus.data.sequence import Sequence, open_sequences
@@ -39,7 +40,6 @@ from einexus.tracking import job_run
 from einexus.train.reconstruction import ReconstructionParams, TrainingSequence, train_reconstructor
 
 FIRENET_FILE = "firenet/model.pth"  # its name under a mirror folder (download.mirror, $EINEXUS_MIRROR)
-TRAINABLE = ("e2vid_plus", "hypere2vid")  # FireNet is evaluated with its official weights only
 QUALITY_COLUMNS = ["method", "sequence", "weights", "mse", "ssim", "num_frames", "run_id"]
 
 
@@ -118,8 +118,8 @@ def train_reconstruction_step(
 ) -> None:
     """Train E2VID+ or HyperE2VID (``train.reconstruction``); resumes from ``<out>.ckpt``."""
     cfg = params["baselines"]
-    if method not in TRAINABLE:
-        raise EinexusError(f"{method!r} has no training rule; trainable: {', '.join(TRAINABLE)}")
+    if method not in TRAINABLE_BASELINES:
+        raise EinexusError(f"{method!r} has no training rule; trainable: {', '.join(TRAINABLE_BASELINES)}")
     train = cfg["training"]
     seed = params["seed"]
     torch.manual_seed(seed)

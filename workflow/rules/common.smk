@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from einexus import __version__
+from einexus.baseline_names import TRAINABLE_BASELINES
 from einexus.config import ec_view, resolve
 from einexus.data.ec import TEXT_FILES as EC_TEXT_FILES
 from einexus.data.mvsec import scene_of
@@ -199,7 +200,6 @@ def eval_outputs(task, stem, dataset="mvsec"):
 
 
 BASE = CFG["baselines"]
-TRAINABLE_BASELINES = ["e2vid_plus", "hypere2vid"]  # FireNet runs only with its official weights
 FIRENET_DOWNLOAD = "models/reconstruction/firenet_official.pth"
 RECONSTRUCTED_FEATURES = "data/features/mvsec/{extractor}_{baseline}.h5"
 EC_RECONSTRUCTED_FEATURES = "data/features/ec/{extractor}_{baseline}.h5"
