@@ -18,6 +18,7 @@ include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/lightglue.smk"
 include: "workflow/rules/baselines.smk"
 include: "workflow/rules/ec_evaluate.smk"
+include: "workflow/rules/rig.smk"
 include: "workflow/rules/tables.smk"
 
 

@@ -73,6 +73,24 @@ ec:
       min_step_s: 0.0001
       max_step_s: 0.005
 
+# The supplement's depth-aware rig (its EVIMO2 experiment), on synthetic data: the synthetic MVSEC camera's
+# size and focal length (synthetic.camera) as an event camera, and a higher-resolution RGB camera rigidly
+# mounted beside it. LFD distils on RGB frames reprojected into the event camera with its depth; the
+# evaluation estimates the extrinsic relative pose (events ending at t against the RGB frame at t), by MNN.
+evimo2:
+  train: [rig_train_00, rig_train_01]
+  test: [rig_test_00]
+  extractors: [superpoint]
+  num_pairs: 60                # evenly spaced test frames, one pair each
+  synthetic:                   # scene, motion, frame rate and event sensor: the `synthetic` section's
+    duration_s: 6.0
+    rgb:
+      scale: 1.5               # RGB resolution / event resolution (EVIMO2: a 2080x1552 Flea3 beside 640x480)
+      hfov_deg: 80.0           # the event camera's is about 75 deg, so the RGB view covers it
+      principal_offset: [0.012, -0.008]  # principal point off the image centre, in image widths / heights
+      position_m: [0.06, -0.008, 0.004]  # the RGB camera's centre in the event camera's frame (x right, y down)
+      rotation_deg: [0.8, -1.5, 0.5]     # its orientation there: a Rodrigues vector, in degrees
+
 # Downloads: MVSEC's host publishes no checksums, so the first download pins them (mvsec.checksums).
 download:
   mirror: null                 # a folder holding the files stands in for the network; $EINEXUS_MIRROR wins
@@ -291,6 +309,10 @@ presets:
       camera: {width: 96, height: 72}
       duration_s: 4.0
       num_boxes: 6
+    evimo2:
+      train: [rig_train_00]
+      num_pairs: 6
+      synthetic: {duration_s: 3.0}
     benchmark:
       mvsec:
         num_pairs: 20
@@ -341,6 +363,8 @@ presets:
     ec:
       lfd_crop: {pooled: 160, full_resolution: 160}
       synthetic: {duration_s: 60.0}
+    evimo2:
+      synthetic: {duration_s: 40.0}
     benchmark:
       mvsec:
         num_pairs: 600

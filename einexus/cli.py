@@ -377,6 +377,36 @@ def _cmd_figure_temporal(args: argparse.Namespace) -> None:
     figure_temporal_step(_params(args.params), args.summaries, args.out, args.figure, args.run_id)
 
 
+def _cmd_synth_rig_sequence(args: argparse.Namespace) -> None:
+    from einexus.steps.rig import synthesize_rig_step
+
+    synthesize_rig_step(_params(args.params), args.sequence, args.event_out, args.rgb_out, args.run_id)
+
+
+def _cmd_rig_reproject(args: argparse.Namespace) -> None:
+    from einexus.steps.rig import reproject_rig_step
+
+    reproject_rig_step(_params(args.params), args.event, args.rgb, args.out, args.run_id)
+
+
+def _cmd_rig_rpe(args: argparse.Namespace) -> None:
+    from einexus.steps.rig import rig_rpe_step
+
+    rig_rpe_step(
+        _params(args.params),
+        args.method,
+        args.extractor_file,
+        args.event_sequences,
+        args.rgb_sequences,
+        args.infer_dt_ms,
+        args.out,
+        args.summary,
+        args.run_id,
+        student_file=args.student,
+        reconstructions=args.reconstructions,
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="einexus", description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=None, help="CPU threads for numba, torch and OpenMP")
@@ -666,6 +696,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
     p.add_argument("--not-run", action="append", default=[], help="extractor|method|matcher|reason, repeated")
+
+    p = add("synth-rig-sequence", _cmd_synth_rig_sequence, "render a synthetic event + RGB rig recording")
+    p.add_argument("--params", required=True)
+    p.add_argument("--sequence", required=True)
+    p.add_argument("--event-out", type=Path, required=True, help="the event camera's sequence file")
+    p.add_argument("--rgb-out", type=Path, required=True, help="the RGB camera's sequence file")
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("rig-reproject", _cmd_rig_reproject, "RGB frames reprojected into the rig's event camera")
+    p.add_argument("--params", required=True)
+    p.add_argument("--event", type=Path, required=True)
+    p.add_argument("--rgb", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("rig-rpe", _cmd_rig_rpe, "the rig's extrinsic relative pose, event camera vs RGB camera")
+    p.add_argument("--params", required=True)
+    p.add_argument("--method", required=True, choices=("ours", *BASELINES))
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--student", type=Path, default=None, help="the distilled student (method ours)")
+    p.add_argument("--reconstructions", type=Path, nargs="+", default=None, help="one per test sequence")
+    p.add_argument("--event-sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--rgb-sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--infer-dt-ms", type=int, required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--summary", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
 
     p = add("figure-temporal", _cmd_figure_temporal, "trained vs. inference event window (Fig. 6)")
     p.add_argument("--params", required=True)

@@ -45,7 +45,8 @@ def run_snakemake(
         "preset=smoke",
         *config,
     ]
-    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1200)
+    # the smoke DAG (MVSEC and EC, about 160 jobs) takes 10-15 min on two busy cores; a hang still ends
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=2400)
 
 
 def smoke_workdir(tmp: Path) -> Path:

@@ -92,8 +92,9 @@ def test_lfd_runs_share_the_param_names_that_ablations_are_compared_by(smoke_run
     params: dict[str, dict[str, str]] = {}
     for run, key, value in rows:
         params.setdefault(run, {})[key] = value
-    # 3 main students, a representation, a loss and a dt ablation (smoke), and SuperPoint's and SiLK's on EC
-    assert len(params) == 8
+    # 3 main students, a representation, a loss and a dt ablation (smoke), SuperPoint's and SiLK's on EC, and
+    # SuperPoint's on the rig's reprojected frames (EVIMO2)
+    assert len(params) == 9
     names = {"extractor", "representation", "dt_ms", "losses", "weights_source"}
     assert all(names <= set(p) for p in params.values())
     assert {p["losses"] for p in params.values()} == {"score", "feats+score+desc"}
@@ -178,6 +179,19 @@ def test_ec_tables_come_from_ec_runs_at_ecs_window(smoke_run):
     assert (row["dataset"], row["train_dt_ms"], row["infer_dt_ms"]) == ("ec", 40, 40)
     assert (smoke_run / f"models/lfd/ec/superpoint/{student}.pt").exists()
     assert not (smoke_run / f"models/lfd/mvsec/superpoint/{student}.pt").exists()
+
+
+def test_rig_table_comes_from_the_rigs_own_student_and_reconstructions(smoke_run):
+    table = pd.read_csv(smoke_run / "results/table_evimo2.csv")
+    assert table["method"].tolist() == ["HyperE2VID", "Ours"] and set(table["matcher"]) == {"MNN"}
+    assert (table["num_pairs"] == 6).all() and table["rpe_auc@20_paper"].tolist() == [13.54, 21.03]
+    assert "student: trained:einexus LFD" in table["weights"].iloc[1]
+    assert "reconstruction: trained:einexus HyperE2VID" in table["weights"].iloc[0]
+    student = "voxel_dt400_feats+score+desc"
+    assert (smoke_run / f"models/lfd/evimo2/superpoint/{student}.pt").exists()
+    summary = smoke_run / f"results/eval/evimo2/rpe/superpoint/ours-{student}_mnn.summary.csv"
+    row = pd.read_csv(summary).iloc[0]
+    assert (row["dataset"], row["train_dt_ms"], row["infer_dt_ms"]) == ("evimo2", 400, 400)
 
 
 def test_reconstructions_are_shown_and_their_quality_recorded(smoke_run):

@@ -97,7 +97,7 @@ class Sequence:
     width: int
     height: int
     name: str
-    dataset: str  # "mvsec" or "ec": which benchmark's settings and tables the sequence belongs to
+    dataset: str  # "mvsec", "ec" or "evimo2": which benchmark's settings and tables the sequence belongs to
     image_t: np.ndarray
     depth_t: np.ndarray
     pose_t: np.ndarray

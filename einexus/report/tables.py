@@ -122,6 +122,7 @@ class TableSpec:
     order: Callable[[Summary], tuple]
     paper_key: Callable[[Summary], tuple | None]  # None: the paper has no such row
     reference_key: Callable[[pd.Series], tuple]
+    note: str = ""  # what its Markdown says beyond the common note (scope, columns left unmatched)
 
     @property
     def metrics(self) -> tuple[str, ...]:
@@ -260,6 +261,25 @@ TABLES: dict[str, TableSpec] = {
             order=lambda s: _loss_order(loss_flags(s), s),
             paper_key=lambda s: tuple(loss_flags(s).values()) if _is_superpoint_ours(s) else None,
             reference_key=lambda r: (int(r["l_feats"]), int(r["l_score"]), int(r["l_desc"])),
+        ),
+        TableSpec(
+            name="evimo2",
+            title="Supplement: relative pose of a depth-aware event + RGB rig (EVIMO2 experiment, synthetic)",
+            dataset="evimo2",
+            task="rpe",
+            count_column="num_pairs",
+            paper_metrics=tuple(m for m in TASK_METRICS["rpe"] if m != "rpe_inlier"),
+            extra_metrics=("rpe_inlier",),
+            identity=_rpe_identity,
+            key_columns=("extractor", "method", "matcher"),
+            order=lambda s: (_extractor_rank(s), method_rank(s.method)),
+            paper_key=lambda s: (_norm(s.method),),  # the paper's rows name only the method
+            reference_key=lambda r: (_norm(r["method"]),),
+            note=(
+                "Synthetic rig, not EVIMO2's recordings: the ground truth is the extrinsic pose between the "
+                "event camera and the RGB camera. MNN only (LightGlue on the rig is not reproduced). The "
+                "paper's `avg_pose_error` is not reproduced: the RPE summary has no such column."
+            ),
         ),
         TableSpec(
             name="mma_he_ec",
@@ -438,8 +458,9 @@ def markdown_document(
     dataset: str,
     count_failures: tuple[str, ...] = (),
     percent_aucs: bool = True,
+    extra_note: str = "",
 ) -> str:
-    """Title, a short note (weights, units, where the numbers come from), then the table."""
+    """Title, a short note (weights, units, where the numbers come from, ``extra_note``), then the table."""
     note = [
         f"Reproduced on `{dataset}`; each row is the evaluation run named in `run_id` (MLflow). "
         "Cells read `reproduced (paper)` where the paper reports that row, else just `reproduced`.",
@@ -454,6 +475,7 @@ def markdown_document(
             )
     if any(c.startswith("vda") for c in df.columns):
         note.append("VDA is in degrees.")
+    note.append(extra_note)
     return f"# {title}\n\n" + " ".join(n for n in note if n) + "\n\n" + markdown_table(df)
 
 
@@ -469,6 +491,7 @@ def write_table(
     df = build_table(name, summaries, not_run)
     write_csv(df, out_csv)
     policy = tuple(sorted({s.count_failures for s in summaries if s.count_failures}))
-    text = markdown_document(table_spec(name).title, df, summaries[0].dataset, policy)
+    spec = table_spec(name)
+    text = markdown_document(spec.title, df, summaries[0].dataset, policy, extra_note=spec.note)
     write_text_atomic(out_md, text)
     return df

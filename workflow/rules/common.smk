@@ -235,3 +235,21 @@ def image_image_matcher_slugs(extractor):
 def baseline_matcher(w):
     """MNN, or the Image-Image LightGlue of this extractor (a baseline matches frame to frame)."""
     return {} if w.matcher == "mnn" else {"matcher": matcher(w.extractor, "image-image", w.matcher[3:])}
+
+
+# The depth-aware rig (workflow/rules/rig.smk): the supplement's EVIMO2 experiment on synthetic data.
+RIG = CFG["evimo2"]
+RIG_TRAIN = RIG["train"]
+RIG_TEST = RIG["test"]
+RIG_EXTRACTORS = RIG["extractors"]
+RIG_DT_MS = LFD["dt_ms"]  # Ours on the rig is the main student (MAIN_STUDENT), distilled on the rig's data
+RIG_BASELINE = "hypere2vid"  # the paper's reconstruction row
+
+
+def rig_file(camera, sequence):
+    """A rig sequence file: camera ``event``, ``rgb`` or ``reprojected`` (RGB in the event camera)."""
+    return f"data/rectified/evimo2/{camera}/{sequence}.h5"
+
+
+def rig_files(camera, sequences):
+    return [rig_file(camera, s) for s in sequences]

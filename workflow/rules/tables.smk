@@ -34,6 +34,10 @@ TABLES = {
         [similarity_summary(e, f"ours-{EC_STUDENT}", EC_DT_MS, "ec") for e in EC_EXTRACTORS]
         + [baseline_similarity_summary(e, b, "ec") for e in EC_EXTRACTORS for b in RUN_BASELINES],
     ),
+    "table_evimo2": (
+        "evimo2",
+        [rpe_summary(e, m, dataset="evimo2") for e in RIG_EXTRACTORS for m in (f"ours-{MAIN_STUDENT}", RIG_BASELINE)],
+    ),
 }
 # Rows the workflow cannot produce offline, shown with their reason (einexus.report.tables.NotRun).
 NOT_RUN = {

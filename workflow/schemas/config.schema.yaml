@@ -3,7 +3,7 @@ description: einexus configuration, after the chosen preset has been merged in
 type: object
 additionalProperties: false
 required: [preset, seed, mlflow, mvsec, download, synthetic, benchmark, extractors, lfd, lightglue, evaluation,
-           baselines, inference_time]
+           baselines, inference_time, evimo2]
 definitions:
   extractor_weights:
     type: object
@@ -180,6 +180,35 @@ properties:
           gamma: {type: number, minimum: 0.5, maximum: 4}
           frame_noise: {type: number, minimum: 0}
           simulator: {$ref: "#/definitions/simulator"}
+  evimo2:
+    type: object
+    additionalProperties: false
+    required: [train, test, extractors, num_pairs, synthetic]
+    properties:
+      train: {$ref: "#/definitions/ec_sequence_list"}
+      test: {$ref: "#/definitions/ec_sequence_list"}
+      extractors:
+        type: array
+        minItems: 1
+        uniqueItems: true
+        items: {type: string, enum: [superpoint, silk, disk]}
+      num_pairs: {type: integer, minimum: 1}
+      synthetic:
+        type: object
+        additionalProperties: false
+        required: [duration_s, rgb]
+        properties:
+          duration_s: {type: number, minimum: 1.0, maximum: 600}
+          rgb:
+            type: object
+            additionalProperties: false
+            required: [scale, hfov_deg, principal_offset, position_m, rotation_deg]
+            properties:
+              scale: {type: number, minimum: 1.0, maximum: 4.0}
+              hfov_deg: {type: number, minimum: 20, maximum: 150}
+              principal_offset: {type: array, minItems: 2, maxItems: 2, items: {type: number, minimum: -0.25, maximum: 0.25}}
+              position_m: {type: array, minItems: 3, maxItems: 3, items: {type: number, minimum: -1, maximum: 1}}
+              rotation_deg: {type: array, minItems: 3, maxItems: 3, items: {type: number, minimum: -30, maximum: 30}}
   download:
     type: object
     additionalProperties: false
