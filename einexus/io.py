@@ -8,8 +8,12 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from einexus.errors import UNWRITABLE, OutputError
+
+if TYPE_CHECKING:  # pandas is imported by the callers; this module stays light
+    import pandas as pd
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -51,3 +55,9 @@ def write_text_atomic(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+def write_csv(df: pd.DataFrame, path: str | Path) -> None:
+    """Write a table to ``path`` atomically, without its index."""
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False)

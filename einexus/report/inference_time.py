@@ -13,10 +13,10 @@ from typing import Any
 
 import pandas as pd
 
-from einexus.io import write_text_atomic
+from einexus.io import write_csv, write_text_atomic
 from einexus.models.registry import DISPLAY_NAMES
 from einexus.report.reference import load_reference
-from einexus.report.tables import PAPER_SUFFIX, markdown_table, write_csv
+from einexus.report.tables import PAPER_SUFFIX, markdown_table
 
 STAGES = ("data_processing_ms", "extractor_ms", "matcher_ms")
 SHORT_NAMES = {"superpoint": "SP", "silk": "SiLK", "disk": "DISK"}  # the paper's model column

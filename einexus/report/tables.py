@@ -18,7 +18,7 @@ from typing import Any
 import pandas as pd
 
 from einexus.errors import DataError, EinexusError
-from einexus.io import atomic_path, write_text_atomic
+from einexus.io import write_csv, write_text_atomic
 from einexus.models.registry import DISPLAY_NAMES, EXTRACTORS
 from einexus.report.reference import load_reference
 from einexus.report.summaries import TASK_METRICS, Summary
@@ -477,11 +477,6 @@ def markdown_document(
         note.append("VDA is in degrees.")
     note.append(extra_note)
     return f"# {title}\n\n" + " ".join(n for n in note if n) + "\n\n" + markdown_table(df)
-
-
-def write_csv(df: pd.DataFrame, path: str | Path) -> None:
-    with atomic_path(path) as tmp:
-        df.to_csv(tmp, index=False)
 
 
 def write_table(

@@ -49,7 +49,7 @@ from einexus.features import (
     teacher_event_features,
 )
 from einexus.gt_matches import ground_truth_matches
-from einexus.io import atomic_path
+from einexus.io import write_csv
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import MatcherInfo, load_matcher
 from einexus.models.reconstruction import RECONSTRUCTION_NAMES
@@ -349,18 +349,13 @@ def _lightglue(
     return LightGlueMatcher(model, info.label, image_size), info
 
 
-def _write_csv(df: pd.DataFrame, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        df.to_csv(tmp, index=False)
-
-
 def _finish(
     run: Any, ev: Evaluator, task: str, items: pd.DataFrame, params: dict, out: Path, summary: Path
 ) -> None:
-    _write_csv(items, out)
+    write_csv(items, out)
     count_failures = bool(params["evaluation"]["count_failures"])
     table = summarize(items, task, ev.describe(task, run.run_id), count_failures)
-    _write_csv(table, summary)
+    write_csv(table, summary)
     run.log_metrics(summary_metrics(table))
     run.log_artifact(out)
     run.log_artifact(summary)

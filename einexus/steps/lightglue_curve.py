@@ -22,11 +22,10 @@ import pandas as pd
 from einexus.benchmark import pair_pose
 from einexus.evaluate import pose
 from einexus.evaluate.summary import summarize
-from einexus.io import atomic_path
+from einexus.io import atomic_path, write_csv
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import INITS
 from einexus.report.figure_lightglue_steps import plot_curve
-from einexus.report.tables import write_csv
 from einexus.steps.evaluate import OURS, Evaluator, evenly, image_size_of, open_rpe
 from einexus.steps.lightglue import lightglue_step
 

@@ -30,10 +30,10 @@ from einexus.features import (
     masked_features,
     student_event_outputs,
 )
+from einexus.io import write_csv
 from einexus.provenance import provenance
 from einexus.report.figure_nms_topk import plot_nms_topk
 from einexus.report.reference import load_reference
-from einexus.report.tables import write_csv
 from einexus.steps.evaluate import (
     OURS,
     PAIR_COLUMNS,

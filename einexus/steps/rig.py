@@ -12,8 +12,6 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-import pandas as pd
-
 from einexus.data.reconstructed import Reconstruction
 from einexus.data.reproject import write_reprojected
 from einexus.data.rig import RigGeometry, mount_pose, rig_geometry
@@ -24,7 +22,7 @@ from einexus.errors import DataError, EinexusError
 from einexus.evaluate.rig import evaluate_rig_pairs
 from einexus.evaluate.summary import summarize, summary_metrics
 from einexus.features import DetectionConfig, Features, image_features, student_event_features
-from einexus.io import atomic_path
+from einexus.io import write_csv
 from einexus.models.reconstruction import RECONSTRUCTION_NAMES
 from einexus.provenance import provenance
 from einexus.steps.data import sequence_seed
@@ -214,11 +212,6 @@ def rig_rpe_step(
                 items, "rpe", {**meta, "run_id": run.run_id}, bool(evaluation["count_failures"])
             )
             for df, path in ((items, out), (table, summary)):
-                _write_csv(df, Path(path))
+                write_csv(df, Path(path))
                 run.log_artifact(path)
             run.log_metrics(summary_metrics(table))
-
-
-def _write_csv(df: pd.DataFrame, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        df.to_csv(tmp, index=False)

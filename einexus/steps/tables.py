@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from einexus.io import write_csv
 from einexus.provenance import provenance
 from einexus.report.figure_temporal import plot_temporal, temporal_table
 from einexus.report.summaries import load_summaries
-from einexus.report.tables import NotRun, table_spec, write_csv, write_table
+from einexus.report.tables import NotRun, table_spec, write_table
 from einexus.tracking import job_run
 
 
