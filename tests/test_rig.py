@@ -17,9 +17,9 @@ from einexus.data.reproject import reprojection_maps, write_reprojected
 from einexus.data.rig import RigGeometry, mount_pose, read_extrinsics
 from einexus.data.sequence import Sequence
 from einexus.data.simulator import SimulatorParams
+from einexus.data.synthetic import SequenceSpec
 from einexus.data.synthetic_rig import (
     RigCameraSpec,
-    RigSequenceSpec,
     event_camera,
     rgb_camera,
     synthesize_rig_sequence,
@@ -46,10 +46,10 @@ def rig(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("rig")
     camera = RigCameraSpec(width=40, height=30, scale=1.5, hfov_deg=80.0, principal_offset=(0.01, -0.01),
                            T_event_rgb=MOUNT)  # fmt: skip
-    spec = RigSequenceSpec(seed=7, rig=camera, duration_s=1.0, frame_rate=10.0, num_boxes=6, frame_noise=0.0,
-                           simulator=FAST_EVENTS)  # fmt: skip
+    spec = SequenceSpec(seed=7, duration_s=1.0, frame_rate=10.0, num_boxes=6, frame_noise=0.0,
+                        simulator=FAST_EVENTS)  # fmt: skip
     paths = {k: folder / f"{k}.h5" for k in ("event", "rgb", "reprojected")}
-    synthesize_rig_sequence(spec, "rig_test_00", paths["event"], paths["rgb"], {"seed": "7"})
+    synthesize_rig_sequence(spec, camera, "rig_test_00", paths["event"], paths["rgb"], {"seed": "7"})
     write_reprojected(paths["event"], paths["rgb"], paths["reprojected"], {"seed": "7"})
     return paths
 

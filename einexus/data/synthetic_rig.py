@@ -23,8 +23,8 @@ from einexus.data.camera import PinholeCamera
 from einexus.data.render import Renderer, to_frame
 from einexus.data.rig import CAMERA_ATTR, EXTRINSICS_ATTR
 from einexus.data.sequence import SequenceWriter
-from einexus.data.simulator import EventBatch, SimulatorParams
-from einexus.data.synthetic import MVSEC_K, render_recording
+from einexus.data.simulator import EventBatch
+from einexus.data.synthetic import MVSEC_K, SequenceSpec, render_recording
 from einexus.data.trajectory import Flight
 from einexus.geometry import invert_pose
 from einexus.io import atomic_path
@@ -44,24 +44,6 @@ class RigCameraSpec:
     hfov_deg: float = 80.0
     principal_offset: tuple[float, float] = (0.0, 0.0)
     T_event_rgb: np.ndarray = field(default_factory=lambda: np.eye(4))
-
-
-@dataclass(frozen=True)
-class RigSequenceSpec:
-    """One rig recording; the fields ``render_recording`` reads (``synthetic.RecordingSpec``) and the rig."""
-
-    seed: int
-    rig: RigCameraSpec
-    duration_s: float = 6.0
-    frame_rate: float = 30.0
-    pose_rate: float = 100.0
-    speed: float = 0.6
-    rotation_dps: float = 30.0
-    num_boxes: int = 10
-    exposure: float = 1.0
-    gamma: float = 2.2
-    frame_noise: float = 2.0
-    simulator: SimulatorParams = field(default_factory=SimulatorParams)
 
 
 def event_camera(width: int, height: int) -> PinholeCamera:
@@ -119,13 +101,19 @@ def _write(
 
 
 def synthesize_rig_sequence(
-    spec: RigSequenceSpec, sequence: str, event_path: Path, rgb_path: Path, provenance: dict
+    spec: SequenceSpec,
+    rig: RigCameraSpec,
+    sequence: str,
+    event_path: Path,
+    rgb_path: Path,
+    provenance: dict,
 ) -> dict:
-    """Render one rig recording and write the event camera's and the RGB camera's sequence files."""
-    event_cam = event_camera(spec.rig.width, spec.rig.height)
-    rec = render_recording(spec, "indoor", event_cam, event_cam, np.eye(3))
-    rgb_cam = rgb_camera(spec.rig)
-    rgb = rgb_renderer(rec.renderer, rgb_cam, spec.rig.T_event_rgb)
+    """Render one rig recording (``spec``: the scene, flight and sensors; ``rig``: the RGB camera beside the
+    event camera) and write the event camera's and the RGB camera's sequence files."""
+    event_cam = event_camera(rig.width, rig.height)
+    rec = render_recording(spec, spec.scene, event_cam, event_cam, np.eye(3))
+    rgb_cam = rgb_camera(rig)
+    rgb = rgb_renderer(rec.renderer, rgb_cam, rig.T_event_rgb)
     rng = np.random.default_rng([spec.seed, 4])
     rgb_frames = np.stack(
         [
@@ -141,7 +129,7 @@ def synthesize_rig_sequence(
     _write(
         event_path, event_cam, event_attrs, rec.frames, frame_t, event_depth, rec.poses, pose_t, rec.events
     )
-    rgb_attrs = {**attrs, CAMERA_ATTR: "rgb", EXTRINSICS_ATTR: invert_pose(spec.rig.T_event_rgb)}
-    rgb_poses = rec.poses @ spec.rig.T_event_rgb
+    rgb_attrs = {**attrs, CAMERA_ATTR: "rgb", EXTRINSICS_ATTR: invert_pose(rig.T_event_rgb)}
+    rgb_poses = rec.poses @ rig.T_event_rgb
     _write(rgb_path, rgb_cam, rgb_attrs, rgb_frames, frame_t, rgb_depth, rgb_poses, pose_t)
     return {**rec.figures(), "rgb_width": rgb_cam.width, "rgb_height": rgb_cam.height}

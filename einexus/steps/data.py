@@ -51,16 +51,11 @@ def synthesize_calibration_step(params: dict, scene: str, out_dir: Path, run_id:
         run.log_artifact(files.camchain)
 
 
-def synthesize_sequence_step(
-    params: dict, sequence: str, calib_dir: Path, data: Path, gt: Path, run_id: Path
-) -> None:
-    """Render one synthetic sequence in MVSEC's layout, through the calibration as the reader parses it."""
-    syn = params["synthetic"]
-    seed = sequence_seed(params["seed"], sequence)
-    scene = mvsec.scene_of(sequence)
-    spec = SequenceSpec(
+def synthetic_spec(syn: dict, seed: int, scene: str) -> SequenceSpec:
+    """A synthetic recording's settings from the ``synthetic`` config section (also the rig's recordings)."""
+    return SequenceSpec(
         seed=seed,
-        scene="indoor" if scene.startswith("indoor") else "outdoor",
+        scene=scene,
         duration_s=syn["duration_s"],
         frame_rate=syn["frame_rate"],
         pose_rate=syn["pose_rate"],
@@ -72,6 +67,15 @@ def synthesize_sequence_step(
         frame_noise=syn["frame_noise"],
         simulator=SimulatorParams(**syn["simulator"]),
     )
+
+
+def synthesize_sequence_step(
+    params: dict, sequence: str, calib_dir: Path, data: Path, gt: Path, run_id: Path
+) -> None:
+    """Render one synthetic sequence in MVSEC's layout, through the calibration as the reader parses it."""
+    seed = sequence_seed(params["seed"], sequence)
+    scene = mvsec.scene_of(sequence)
+    spec = synthetic_spec(params["synthetic"], seed, "indoor" if scene.startswith("indoor") else "outdoor")
     prov = provenance(params, seed)
     tags = {"rule": "synthesize_sequence", **prov}
     with job_run("data", f"synthesize {sequence}", {"sequence": sequence, **params}, tags, run_id) as run:

@@ -10,14 +10,15 @@ matcher is MNN. LightGlue on the rig is not part of this experiment here.
 from __future__ import annotations
 
 import contextlib
+from dataclasses import replace
 from pathlib import Path
 
 from einexus.data.reconstructed import Reconstruction
 from einexus.data.reproject import write_reprojected
 from einexus.data.rig import RigGeometry, mount_pose, rig_geometry
 from einexus.data.sequence import Sequence, open_sequences
-from einexus.data.simulator import SimulatorParams
-from einexus.data.synthetic_rig import DATASET, RigCameraSpec, RigSequenceSpec, synthesize_rig_sequence
+from einexus.data.synthetic import SequenceSpec
+from einexus.data.synthetic_rig import DATASET, RigCameraSpec, synthesize_rig_sequence
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.rig import evaluate_rig_pairs
 from einexus.evaluate.summary import summarize, summary_metrics
@@ -25,14 +26,14 @@ from einexus.features import DetectionConfig, Features, image_features, student_
 from einexus.io import write_csv
 from einexus.models.reconstruction import RECONSTRUCTION_NAMES
 from einexus.provenance import provenance
-from einexus.steps.data import sequence_seed
+from einexus.steps.data import sequence_seed, synthetic_spec
 from einexus.steps.evaluate import OURS, JobModels, select_frames
 from einexus.tracking import job_run
 
 
-def rig_spec(params: dict, sequence: str) -> RigSequenceSpec:
+def rig_spec(params: dict, sequence: str) -> tuple[SequenceSpec, RigCameraSpec]:
     """Rig recording ``sequence``: the synthetic MVSEC source's scene, motion and sensor settings
-    (``synthetic``), seen by its camera and the RGB camera of ``evimo2.synthetic``."""
+    (``synthetic``, the rig's duration), seen by its camera and the RGB camera of ``evimo2.synthetic``."""
     syn, rig = params["synthetic"], params["evimo2"]["synthetic"]
     rgb = rig["rgb"]
     camera = RigCameraSpec(
@@ -43,31 +44,19 @@ def rig_spec(params: dict, sequence: str) -> RigSequenceSpec:
         principal_offset=tuple(rgb["principal_offset"]),
         T_event_rgb=mount_pose(rgb["position_m"], rgb["rotation_deg"]),
     )
-    return RigSequenceSpec(
-        seed=sequence_seed(params["seed"], sequence),
-        rig=camera,
-        duration_s=rig["duration_s"],
-        frame_rate=syn["frame_rate"],
-        pose_rate=syn["pose_rate"],
-        speed=syn["speed"],
-        rotation_dps=syn["rotation_dps"],
-        num_boxes=syn["num_boxes"],
-        exposure=syn["exposure"],
-        gamma=syn["gamma"],
-        frame_noise=syn["frame_noise"],
-        simulator=SimulatorParams(**syn["simulator"]),
-    )
+    recording = synthetic_spec(syn, sequence_seed(params["seed"], sequence), "indoor")
+    return replace(recording, duration_s=rig["duration_s"]), camera
 
 
 def synthesize_rig_step(params: dict, sequence: str, event_out: Path, rgb_out: Path, run_id: Path) -> None:
     """Render one rig recording into the event camera's and the RGB camera's sequence files."""
-    spec = rig_spec(params, sequence)
+    spec, camera = rig_spec(params, sequence)
     prov = provenance(params, spec.seed)
     tags = {"rule": "synthesize_rig_sequence", **prov}
     with job_run(
         "data", f"synthesize evimo2 {sequence}", {"sequence": sequence, **params}, tags, run_id
     ) as run:
-        run.log_metrics(synthesize_rig_sequence(spec, sequence, Path(event_out), Path(rgb_out), prov))
+        run.log_metrics(synthesize_rig_sequence(spec, camera, sequence, Path(event_out), Path(rgb_out), prov))
 
 
 def reproject_rig_step(params: dict, event: Path, rgb: Path, out: Path, run_id: Path) -> None:
