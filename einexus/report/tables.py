@@ -193,6 +193,31 @@ def _reference_method(value: Any) -> str:
     return REFERENCE_ALIASES.get(_norm(value), _norm(value))
 
 
+def _frame_spec(
+    name: str,
+    title: str,
+    dataset: str,
+    paper_metrics: tuple[str, ...],
+    extra_metrics: tuple[str, ...],
+    reference_key: Callable[[pd.Series], tuple],
+) -> TableSpec:
+    """Table 1 and the EC MMA/HE table: one row per (extractor, method) of per-frame similarity summaries."""
+    return TableSpec(
+        name=name,
+        title=title,
+        dataset=dataset,
+        task="similarity",
+        count_column="num_frames",
+        paper_metrics=paper_metrics,
+        extra_metrics=extra_metrics,
+        identity=_similarity_identity,
+        key_columns=("extractor", "method"),
+        order=lambda s: (_extractor_rank(s), method_rank(s.method)),
+        paper_key=lambda s: (_norm(extractor_name(s)), _norm(s.method)),
+        reference_key=reference_key,
+    )
+
+
 def _rpe_spec(name: str, title: str, dataset: str) -> TableSpec:
     """Tables 2 and 3: one row per (extractor, method, matcher)."""
     return TableSpec(
@@ -216,19 +241,13 @@ TABLES: dict[str, TableSpec] = {
     for spec in (
         _rpe_spec("rpe_mvsec", "Table 2: relative pose estimation on MVSEC-RPE", "mvsec"),
         _rpe_spec("rpe_ec", "Table 3: relative pose estimation on EC-RPE", "ec"),
-        TableSpec(
-            name="similarity",
-            title="Table 1: keypoint and descriptor similarity on MVSEC",
-            dataset="mvsec",
-            task="similarity",
-            count_column="num_frames",
-            paper_metrics=SIMILARITY_PAPER,
-            extra_metrics=tuple(m for m in TASK_METRICS["similarity"] if m not in SIMILARITY_PAPER),
-            identity=_similarity_identity,
-            key_columns=("extractor", "method"),
-            order=lambda s: (_extractor_rank(s), method_rank(s.method)),
-            paper_key=lambda s: (_norm(extractor_name(s)), _norm(s.method)),
-            reference_key=lambda r: (_norm(r["extractor"]), _norm(r["method"])),
+        _frame_spec(
+            "similarity",
+            "Table 1: keypoint and descriptor similarity on MVSEC",
+            "mvsec",
+            SIMILARITY_PAPER,
+            tuple(m for m in TASK_METRICS["similarity"] if m not in SIMILARITY_PAPER),
+            lambda r: (_norm(r["extractor"]), _norm(r["method"])),
         ),
         TableSpec(
             name="representation",
@@ -281,19 +300,13 @@ TABLES: dict[str, TableSpec] = {
                 "paper's `avg_pose_error` is not reproduced: the RPE summary has no such column."
             ),
         ),
-        TableSpec(
-            name="mma_he_ec",
-            title="Supplement: MMA, MR and homography estimation on EC (events and frame at one time)",
-            dataset="ec",
-            task="similarity",
-            count_column="num_frames",
-            paper_metrics=MMA_HE_PAPER,
-            extra_metrics=(),
-            identity=_similarity_identity,
-            key_columns=("extractor", "method"),
-            order=lambda s: (_extractor_rank(s), method_rank(s.method)),
-            paper_key=lambda s: (_norm(extractor_name(s)), _norm(s.method)),
-            reference_key=lambda r: (_norm(r["extractor"]), _reference_method(r["method"])),
+        _frame_spec(
+            "mma_he_ec",
+            "Supplement: MMA, MR and homography estimation on EC (events and frame at one time)",
+            "ec",
+            MMA_HE_PAPER,
+            (),
+            lambda r: (_norm(r["extractor"]), _reference_method(r["method"])),
         ),
     )
 }
