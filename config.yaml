@@ -81,6 +81,7 @@ evimo2:
   train: [rig_train_00, rig_train_01]
   test: [rig_test_00]
   extractors: [superpoint]
+  baseline: hypere2vid         # the reconstruction row; the supplement's is HyperE2VID
   num_pairs: 60                # evenly spaced test frames, one pair each
   synthetic:                   # scene, motion, frame rate and event sensor: the `synthetic` section's
     duration_s: 6.0
@@ -302,7 +303,7 @@ presets:
       test: [indoor_flying4]
     ec:
       train: [poster_6dof]
-      test: [shapes_rotation, boxes_translation]
+      test: [shapes_rotation]
       k: 64
       synthetic: {camera: {width: 64, height: 48}, duration_s: 3.0, num_boxes: 6}
     synthetic:
@@ -311,6 +312,7 @@ presets:
       num_boxes: 6
     evimo2:
       train: [rig_train_00]
+      baseline: e2vid_plus     # trained for MVSEC anyway; HyperE2VID would add a training for the rig alone
       num_pairs: 6
       synthetic: {duration_s: 3.0}
     benchmark:

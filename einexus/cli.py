@@ -11,8 +11,8 @@ import json
 import sys
 from pathlib import Path
 
-from einexus.baseline_names import BASELINES, TRAINABLE_BASELINES
 from einexus.errors import UNWRITABLE, EinexusError, os_error_line
+from einexus.names import BASELINES, TRAINABLE_BASELINES
 
 METHOD_CHOICES = ("image-image", "teacher-events", "ours", *BASELINES)
 
@@ -259,7 +259,8 @@ def _cmd_download_mvsec_calibration(args: argparse.Namespace) -> None:
 
 
 def _cmd_figure_matches(args: argparse.Namespace) -> None:
-    from einexus.steps.evaluate import METHOD_SLUGS, figure_matches_step
+    from einexus.steps.evaluate import METHOD_SLUGS
+    from einexus.steps.figure_matches import figure_matches_step
 
     figure_matches_step(
         _params(args.params),
@@ -366,6 +367,7 @@ def _cmd_table(args: argparse.Namespace) -> None:
         args.summaries,
         args.out,
         args.markdown,
+        args.runs,
         args.run_id,
         tuple(args.not_run),
     )
@@ -694,6 +696,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summaries", type=Path, nargs="+", required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--markdown", type=Path, required=True)
+    p.add_argument("--runs", type=Path, required=True, help="each row's MLflow run id (CSV)")
     p.add_argument("--run-id", type=Path, required=True)
     p.add_argument("--not-run", action="append", default=[], help="extractor|method|matcher|reason, repeated")
 

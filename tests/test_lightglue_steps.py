@@ -20,6 +20,7 @@ from einexus.models.matcher_io import load_matcher  # noqa: E402
 from einexus.report.figure_matches import match_labels  # noqa: E402
 from einexus.steps import evaluate as evaluate_steps  # noqa: E402
 from einexus.steps import lightglue as steps  # noqa: E402
+from einexus.steps.figure_matches import figure_matches_step  # noqa: E402
 from einexus.steps.lightglue_curve import lightglue_curve_step  # noqa: E402
 from einexus.steps.nms_topk import figure_nms_topk_step  # noqa: E402
 
@@ -139,7 +140,7 @@ def test_scratch_then_finetune_and_rpe_with_the_trained_matcher(setup):
     assert "; init LG (f.s.) Image-Image" in summary["matcher_source"]
     figure = root / "figure_matches.png"
     p = params() | {"benchmark": {"mvsec": {"event_dt_s": 0.1}, "figure_pairs": 2}}
-    evaluate_steps.figure_matches_step(
+    figure_matches_step(
         p,
         "Ours",
         root / "superpoint.pt",

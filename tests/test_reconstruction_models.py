@@ -141,11 +141,3 @@ def test_official_layout_with_module_prefix_loads_and_is_labelled_by_its_file(tm
     assert model.unetrecurrent.final_activation == "none"  # Stoffregen's template: no final activation
     for key, value in models["e2vid_plus"].state_dict().items():
         assert torch.equal(model.state_dict()[key], value)
-
-
-def test_the_torch_free_names_are_the_registrys():
-    from einexus.baseline_names import BASELINES, TRAINABLE_BASELINES
-    from einexus.models.reconstruction import RECONSTRUCTION_METHODS
-
-    assert sorted(BASELINES) == sorted(RECONSTRUCTION_METHODS)
-    assert set(TRAINABLE_BASELINES) == set(BASELINES) - {"firenet"}

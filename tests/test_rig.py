@@ -152,7 +152,7 @@ def _summary(dataset: str, method: str, path: Path) -> Summary:
 
 def test_the_rig_table_sits_beside_the_papers_rows_and_refuses_other_datasets(tmp_path):
     rows = [_summary("evimo2", m, tmp_path / f"{m}.csv") for m in ("Ours", "HyperE2VID")]
-    df = write_table("evimo2", rows, tmp_path / "t.csv", tmp_path / "t.md")
+    df = write_table("evimo2", rows, tmp_path / "t.csv", tmp_path / "t.md", tmp_path / "t.runs.csv")
     assert df["method"].tolist() == ["HyperE2VID", "Ours"]
     assert df["rpe_auc@20_paper"].tolist() == [13.54, 21.03] and "rpe_inlier" in df
     note = (tmp_path / "t.md").read_text()

@@ -183,12 +183,13 @@ def test_rpe_mvsec_step_rows_paper_values_markdown_and_run(store, tmp_path):
         ("superpoint", "Image-Image", "MNN"),
     ]
     made = {s: make_summary(tmp_path, store, extractor=s[0], method=s[1], matcher=s[2]) for s in specs}
-    out_csv, out_md, rid = (
+    out_csv, out_md, out_runs, rid = (
         tmp_path / "t" / "rpe_mvsec.csv",
         tmp_path / "t" / "rpe_mvsec.md",
+        tmp_path / "t" / "rpe_mvsec.runs.csv",
         tmp_path / "t.id",
     )
-    table_step(PARAMS, "rpe_mvsec", [p for p, _ in made.values()], out_csv, out_md, rid)
+    table_step(PARAMS, "rpe_mvsec", [p for p, _ in made.values()], out_csv, out_md, out_runs, rid)
 
     df = pd.read_csv(out_csv, keep_default_na=False, na_values=[""])
     order = list(zip(df["extractor"], df["method"], df["matcher"], strict=True))
@@ -212,15 +213,17 @@ def test_rpe_mvsec_step_rows_paper_values_markdown_and_run(store, tmp_path):
         "num_pairs",
         "failures",
         *[c for m in metrics for c in (m, f"{m}_paper")],
-        "run_id",
     ]
+    runs = pd.read_csv(out_runs)  # the row's run ids sit beside the table, so that it is byte-reproducible
+    assert list(runs.columns) == ["extractor", "method", "matcher", "run_id"]
+    assert list(zip(runs["extractor"], runs["method"], runs["matcher"], strict=True)) == order
     assert df["modality"].tolist() == ["intra"] * 4 + ["inter"] * 2 + ["intra"] * 2
     by = {key: df.iloc[i] for i, key in enumerate(order)}
     paper = reference.load_reference("rpe_mvsec").set_index(["extractor", "method", "matcher"])
     for (ext, method, matcher), (path, numbers) in made.items():
         shown = ({"superpoint": "SuperPoint", "silk": "SiLK", "disk": "DISK"}[ext], method, matcher)
         row = by[shown]
-        assert row["run_id"] == read_summary(path).run_id
+        assert runs["run_id"].iloc[order.index(shown)] == read_summary(path).run_id
         assert row["num_pairs"] == 600 and row["failures"] == 600 - numbers["num_ok"]
         for m in metrics:
             assert row[m] == numbers[m]  # the CSV keeps every digit
@@ -246,18 +249,19 @@ def test_rpe_mvsec_step_rows_paper_values_markdown_and_run(store, tmp_path):
     assert f"| {format_number(v)} (24) |" in ours
     disk = next(line for line in lines if line.startswith("| DISK"))
     assert "(" not in disk.replace("(f.", "")  # no paper value anywhere in that row
-    assert "rpe_auc@20_paper" not in md
+    assert "rpe_auc@20_paper" not in md and "`rpe_mvsec.runs.csv`" in md and "run_id" not in md
 
     run_id = rid.read_text().strip()
     run = client().get_run(run_id)
     assert run.info.status == "FINISHED" and run.info.experiment_id == store["tables"]
     assert run.data.metrics["num_rows"] == 8 and run.data.metrics["num_paper_rows"] == 5
-    assert sorted(a.path for a in client().list_artifacts(run_id)) == ["rpe_mvsec.csv", "rpe_mvsec.md"]
+    artifacts = sorted(a.path for a in client().list_artifacts(run_id))
+    assert artifacts == ["rpe_mvsec.csv", "rpe_mvsec.md", "rpe_mvsec.runs.csv"]
 
 
 def test_a_row_that_could_not_run_says_why_and_has_no_numbers(store, tmp_path):
     path, _ = make_summary(tmp_path, store, extractor="superpoint", method="Image-Image", matcher="MNN")
-    out_csv, out_md = tmp_path / "t.csv", tmp_path / "t.md"
+    out_csv, out_md, out_runs = tmp_path / "t.csv", tmp_path / "t.md", tmp_path / "t.runs.csv"
     reason = "no official SuperPoint LightGlue offline"
     table_step(
         PARAMS,
@@ -265,6 +269,7 @@ def test_a_row_that_could_not_run_says_why_and_has_no_numbers(store, tmp_path):
         [path],
         out_csv,
         out_md,
+        out_runs,
         tmp_path / "t.id",
         (f"superpoint|Image-Image|LG (f.t.)|{reason}",),
     )
@@ -272,10 +277,11 @@ def test_a_row_that_could_not_run_says_why_and_has_no_numbers(store, tmp_path):
     row = df.iloc[1]
     assert (row["extractor"], row["method"], row["matcher"]) == ("SuperPoint", "Image-Image", "LG (f.t.)")
     assert row["weights"] == f"not run: {reason}" and math.isnan(row["rpe_auc@20"])
-    assert row["rpe_auc@20_paper"] == 68.85 and pd.isna(row["num_pairs"]) and pd.isna(row["run_id"])
+    assert row["rpe_auc@20_paper"] == 68.85 and pd.isna(row["num_pairs"])
+    assert pd.isna(pd.read_csv(out_runs)["run_id"].iloc[1])
     assert f"not run: {reason}" in out_md.read_text()
     with pytest.raises(EinexusError, match="expected 'extractor|method|matcher|reason'"):
-        table_step(PARAMS, "rpe_mvsec", [path], out_csv, out_md, tmp_path / "t.id", ("nonsense",))
+        table_step(PARAMS, "rpe_mvsec", [path], out_csv, out_md, out_runs, tmp_path / "t.id", ("nonsense",))
     with pytest.raises(EinexusError, match="takes no not-run rows"):
         build_table("similarity", [], (NotRun.parse(f"disk|Ours|MNN|{reason}"),))
 
@@ -433,12 +439,13 @@ def test_wrong_task_duplicates_and_a_failed_step_write_nothing(store, tmp_path):
     with pytest.raises(DataError, match="same row") as err:
         build_table("rpe_mvsec", load_summaries([a, b]))
     assert str(a) in one_line(err, b)
-    out_csv, out_md, rid = tmp_path / "x.csv", tmp_path / "x.md", tmp_path / "x.run_id"
+    out_csv, out_md, out_runs = tmp_path / "x.csv", tmp_path / "x.md", tmp_path / "x.runs.csv"
+    rid = tmp_path / "x.run_id"
     with pytest.raises(DataError):
-        table_step(PARAMS, "rpe_mvsec", [a, b], out_csv, out_md, rid)
-    assert not out_csv.exists() and not out_md.exists() and not rid.exists()
+        table_step(PARAMS, "rpe_mvsec", [a, b], out_csv, out_md, out_runs, rid)
+    assert not any(f.exists() for f in (out_csv, out_md, out_runs, rid))
     with pytest.raises(EinexusError, match="unknown table 'rpe_ec2'"):
-        table_step(PARAMS, "rpe_ec2", [a], out_csv, out_md, rid)
+        table_step(PARAMS, "rpe_ec2", [a], out_csv, out_md, out_runs, rid)
 
 
 # --- Fig. 6 --------------------------------------------------------------------------------------------

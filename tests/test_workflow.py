@@ -183,10 +183,12 @@ def test_ec_tables_come_from_ec_runs_at_ecs_window(smoke_run):
 
 def test_rig_table_comes_from_the_rigs_own_student_and_reconstructions(smoke_run):
     table = pd.read_csv(smoke_run / "results/table_evimo2.csv")
-    assert table["method"].tolist() == ["HyperE2VID", "Ours"] and set(table["matcher"]) == {"MNN"}
-    assert (table["num_pairs"] == 6).all() and table["rpe_auc@20_paper"].tolist() == [13.54, 21.03]
+    # the smoke preset's rig baseline is E2VID+ (evimo2.baseline), which the supplement's table does not have
+    assert table["method"].tolist() == ["E2VID+", "Ours"] and set(table["matcher"]) == {"MNN"}
+    assert (table["num_pairs"] == 6).all() and table["rpe_auc@20_paper"].tolist()[1] == 21.03
+    assert pd.isna(table["rpe_auc@20_paper"].iloc[0])
     assert "student: trained:einexus LFD" in table["weights"].iloc[1]
-    assert "reconstruction: trained:einexus HyperE2VID" in table["weights"].iloc[0]
+    assert "reconstruction: trained:einexus E2VID+" in table["weights"].iloc[0]
     student = "voxel_dt400_feats+score+desc"
     assert (smoke_run / f"models/lfd/evimo2/superpoint/{student}.pt").exists()
     summary = smoke_run / f"results/eval/evimo2/rpe/superpoint/ours-{student}_mnn.summary.csv"
@@ -275,12 +277,20 @@ def test_forcing_one_students_distillation_reruns_only_what_depends_on_it(smoke_
     }
 
 
-def test_same_config_gives_identical_pairs(smoke_run, tmp_path):
+def test_same_config_gives_byte_identical_pairs_and_tables_on_one_core(smoke_run, tmp_path):
+    """A second working directory at --cores 1 against the smoke run's --cores 2: same pairs, same tables.
+
+    The loss ablation stands for the tables: it trains an image extractor and two students and evaluates
+    them, so every seeded step of a table's chain runs again; the whole DAG twice would double CI's time."""
     other = smoke_workdir(tmp_path / "again")
-    proc = run_snakemake(other, "data/benchmarks/mvsec_rpe.csv", cores=1)
+    table = "results/table_loss_ablation"
+    proc = run_snakemake(other, "data/benchmarks/mvsec_rpe.csv", f"{table}.csv", cores=1)
     assert proc.returncode == 0, proc.stderr[-4000:]
-    for rel in ("data/benchmarks/mvsec_rpe.csv", "data/benchmarks/mvsec_train_pairs.csv"):
+    pairs = ("data/benchmarks/mvsec_rpe.csv", "data/benchmarks/mvsec_train_pairs.csv")
+    for rel in (*pairs, f"{table}.csv", f"{table}.md"):
         assert (other / rel).read_bytes() == (smoke_run / rel).read_bytes(), rel
+    runs = [pd.read_csv(work / f"{table}.runs.csv") for work in (smoke_run, other)]
+    assert runs[0]["run_id"].isin(runs[1]["run_id"]).sum() == 0  # other MLflow runs, the same numbers
 
 
 def test_bad_config_value_is_one_line(tmp_path):

@@ -27,7 +27,6 @@ from einexus.errors import DataError
 from einexus.io import atomic_path
 
 EVENT_CHUNK_LINES = 1 << 21
-TEXT_FILES = ("events.txt", "images.txt", "groundtruth.txt", "calib.txt")  # beside them: images/*.png
 
 
 @dataclass(frozen=True)

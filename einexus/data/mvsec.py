@@ -12,7 +12,6 @@ Conventions (as MVSEC publishes them):
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,11 +28,6 @@ DEPTH = "davis/left/depth_image_rect"
 DEPTH_TS = "davis/left/depth_image_rect_ts"
 POSE = "davis/left/pose"
 POSE_TS = "davis/left/pose_ts"
-
-
-def scene_of(sequence: str) -> str:
-    """MVSEC names sequences ``{scene}{n}``: indoor_flying4 belongs to the indoor_flying calibration."""
-    return re.sub(r"\d+$", "", sequence)
 
 
 @dataclass(frozen=True)

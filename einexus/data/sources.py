@@ -12,7 +12,7 @@ file (``download.fetch``). ``url`` comes from the config, so a mirror or a test 
 from __future__ import annotations
 
 from einexus.data.download import RemoteFile
-from einexus.data.mvsec import scene_of
+from einexus.names import scene_of
 
 MVSEC_URL = "http://visiondata.cis.upenn.edu/mvsec"
 EC_URL = "https://rpg.ifi.uzh.ch/datasets/davis"

@@ -57,6 +57,7 @@ from einexus.models.reconstruction_blocks import (
     UpsampleConvLayer,
 )
 from einexus.models.reconstruction_dynamic import DynamicUpsampleLayer
+from einexus.names import BASELINE_DISPLAY_NAMES
 
 NUM_BINS = 5
 FINAL_ACTIVATIONS = ("sigmoid", "none")
@@ -120,7 +121,7 @@ class FireNet(Reconstructor):
     """FireNet (module docstring); the official weights are EVREAL's file."""
 
     name = "firenet"
-    display_name = "FireNet"
+    display_name = BASELINE_DISPLAY_NAMES["firenet"]
     pad_multiple = 16
     normalize_voxels = True
 
@@ -189,7 +190,7 @@ class E2VIDPlus(Reconstructor):
     """E2VID+ (module docstring)."""
 
     name = "e2vid_plus"
-    display_name = "E2VID+"
+    display_name = BASELINE_DISPLAY_NAMES["e2vid_plus"]
     pad_multiple = 8
 
     def __init__(self, final_activation: str = "sigmoid") -> None:
@@ -206,7 +207,7 @@ class HyperE2VID(Reconstructor):
     """HyperE2VID (module docstring); the state is ``(encoder states, previous image)``."""
 
     name = "hypere2vid"
-    display_name = "HyperE2VID"
+    display_name = BASELINE_DISPLAY_NAMES["hypere2vid"]
     pad_multiple = 8
 
     def __init__(self, final_activation: str = "sigmoid") -> None:
@@ -227,7 +228,6 @@ RECONSTRUCTION_METHODS: dict[str, type[Reconstructor]] = {
     "e2vid_plus": E2VIDPlus,
     "hypere2vid": HyperE2VID,
 }
-RECONSTRUCTION_NAMES = {name: cls.display_name for name, cls in RECONSTRUCTION_METHODS.items()}  # for tables
 
 
 def check_method(name: str) -> type[Reconstructor]:

@@ -20,6 +20,7 @@ from einexus.models.checkpoints import CheckpointSource, ImageExtractor, read_ch
 from einexus.models.disk import DISK, load_disk
 from einexus.models.silk import SiLK, load_silk
 from einexus.models.superpoint import SuperPoint, load_superpoint
+from einexus.names import EXTRACTORS
 
 FILE_FORMAT = "einexus-image-extractor"
 ARCHITECTURES: dict[str, Callable[[], ImageExtractor]] = {
@@ -32,8 +33,6 @@ LOADERS: dict[str, Callable[..., ImageExtractor]] = {
     "silk": load_silk,
     "disk": load_disk,
 }
-EXTRACTORS = tuple(ARCHITECTURES)
-DISPLAY_NAMES = {"superpoint": "SuperPoint", "silk": "SiLK", "disk": "DISK"}
 
 
 def check_extractor(name: str) -> str:

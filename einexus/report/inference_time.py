@@ -14,7 +14,7 @@ from typing import Any
 import pandas as pd
 
 from einexus.io import write_csv, write_text_atomic
-from einexus.models.registry import DISPLAY_NAMES
+from einexus.names import EXTRACTOR_DISPLAY_NAMES
 from einexus.report.reference import load_reference
 from einexus.report.tables import PAPER_SUFFIX, markdown_table
 
@@ -57,7 +57,7 @@ def inference_table(
             {
                 "method": r["method"],
                 "model": model,
-                "extractor": DISPLAY_NAMES[r["extractor"]],
+                "extractor": EXTRACTOR_DISPLAY_NAMES[r["extractor"]],
                 "matcher": r["matcher"],
                 **{s: r[s] for s in STAGES},
                 **_paper_values(paper, r["method"], model),

@@ -22,7 +22,7 @@ from typing import Any
 
 from einexus.errors import DataError
 from einexus.evaluate.summary import COMMON_COLUMNS, METRIC_COLUMNS
-from einexus.models.registry import DISPLAY_NAMES
+from einexus.names import EXTRACTORS
 from einexus.tracking import metric_key, recorded_run, tracking_uri
 
 # the summary contract is the evaluation's own (``evaluate.summary``); read here, never restated
@@ -122,10 +122,9 @@ def read_summary(path: str | Path) -> Summary:
     missing = [c for c in TASK_METRICS[task] if c not in row]
     if missing:
         raise DataError(path, f"task '{task}' summary lacks column '{missing[0]}'")
-    if row["extractor"] not in DISPLAY_NAMES:
-        raise DataError(
-            path, f"unknown extractor {row['extractor']!r}; expected one of {', '.join(DISPLAY_NAMES)}"
-        )
+    if row["extractor"] not in EXTRACTORS:
+        known = ", ".join(EXTRACTORS)
+        raise DataError(path, f"unknown extractor {row['extractor']!r}; expected one of {known}")
     for column in ("dataset", "method", "run_id"):
         if not row[column]:
             raise DataError(path, f"column '{column}' is empty")

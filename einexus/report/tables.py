@@ -19,7 +19,7 @@ import pandas as pd
 
 from einexus.errors import DataError, EinexusError
 from einexus.io import write_csv, write_text_atomic
-from einexus.models.registry import DISPLAY_NAMES, EXTRACTORS
+from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS
 from einexus.report.reference import load_reference
 from einexus.report.summaries import TASK_METRICS, Summary
 
@@ -47,7 +47,7 @@ def _rank(value: str, order: tuple[str, ...]) -> tuple[int, str]:
 
 
 def extractor_name(s: Summary) -> str:
-    return DISPLAY_NAMES[s.extractor]
+    return EXTRACTOR_DISPLAY_NAMES[s.extractor]
 
 
 def modality(method: str) -> str:
@@ -367,7 +367,7 @@ class NotRun:
 
 
 def _not_run_row(spec: TableSpec, row: NotRun, paper: dict[tuple, dict[str, float]]) -> dict[str, Any]:
-    name = DISPLAY_NAMES[row.extractor]
+    name = EXTRACTOR_DISPLAY_NAMES[row.extractor]
     out: dict[str, Any] = {
         "extractor": name,
         "modality": modality(row.method),
@@ -470,12 +470,16 @@ def markdown_document(
     df: pd.DataFrame,
     dataset: str,
     count_failures: tuple[str, ...] = (),
-    percent_aucs: bool = True,
+    runs_file: str = "",
     extra_note: str = "",
+    percent_aucs: bool = True,
 ) -> str:
-    """Title, a short note (weights, units, where the numbers come from, ``extra_note``), then the table."""
+    """Title, a short note (weights, units, where the numbers come from, ``extra_note``), then the table.
+
+    ``runs_file``: where each row's MLflow run id is (else the table's ``run_id`` column)."""
+    where = f"`{runs_file}`" if runs_file else "`run_id`"
     note = [
-        f"Reproduced on `{dataset}`; each row is the evaluation run named in `run_id` (MLflow). "
+        f"Reproduced on `{dataset}`; each row is an evaluation run, named (MLflow) in {where}. "
         "Cells read `reproduced (paper)` where the paper reports that row, else just `reproduced`.",
         f"Weights: {weights_note(df)}." if "weights" in df else "",
     ]
@@ -493,13 +497,24 @@ def markdown_document(
 
 
 def write_table(
-    name: str, summaries: list[Summary], out_csv: Path, out_md: Path, not_run: tuple[NotRun, ...] = ()
+    name: str,
+    summaries: list[Summary],
+    out_csv: Path,
+    out_md: Path,
+    out_runs: Path,
+    not_run: tuple[NotRun, ...] = (),
 ) -> pd.DataFrame:
-    """Build table ``name`` and write its CSV and Markdown atomically; returns the table."""
+    """Build table ``name`` and write its CSV, Markdown and runs CSV atomically; returns the table.
+
+    Each row's MLflow run id goes to ``out_runs`` (the row's key columns and ``run_id``), not into the
+    table: run ids are random, and the same config must give byte-identical tables in any clone.
+    """
     df = build_table(name, summaries, not_run)
-    write_csv(df, out_csv)
-    policy = tuple(sorted({s.count_failures for s in summaries if s.count_failures}))
     spec = table_spec(name)
-    text = markdown_document(spec.title, df, summaries[0].dataset, policy, extra_note=spec.note)
+    write_csv(df[[*spec.key_columns, "run_id"]], out_runs)
+    table = df.drop(columns="run_id")
+    write_csv(table, out_csv)
+    policy = tuple(sorted({s.count_failures for s in summaries if s.count_failures}))
+    text = markdown_document(spec.title, table, summaries[0].dataset, policy, out_runs.name, spec.note)
     write_text_atomic(out_md, text)
     return df

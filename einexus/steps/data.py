@@ -18,6 +18,7 @@ from einexus.data.synthetic import (
     synthesize_sequence,
     synthetic_calibration,
 )
+from einexus.names import scene_of
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 
@@ -74,7 +75,7 @@ def synthesize_sequence_step(
 ) -> None:
     """Render one synthetic sequence in MVSEC's layout, through the calibration as the reader parses it."""
     seed = sequence_seed(params["seed"], sequence)
-    scene = mvsec.scene_of(sequence)
+    scene = scene_of(sequence)
     spec = synthetic_spec(params["synthetic"], seed, "indoor" if scene.startswith("indoor") else "outdoor")
     prov = provenance(params, seed)
     tags = {"rule": "synthesize_sequence", **prov}
@@ -96,6 +97,6 @@ def rectify_step(
     prov = provenance(params, params["seed"])
     tags = {"rule": "rectify", **prov}
     with job_run("data", f"rectify {sequence}", {"sequence": sequence, **params}, tags, run_id) as run:
-        files = mvsec.CalibrationFiles.in_dir(calib_dir, mvsec.scene_of(sequence))
+        files = mvsec.CalibrationFiles.in_dir(calib_dir, scene_of(sequence))
         counts = rectify_mvsec(data, gt, files, sequence, out, crop, params["mvsec"]["source"], prov)
         run.log_metrics(counts)

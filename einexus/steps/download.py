@@ -11,11 +11,11 @@ import zipfile
 from pathlib import Path, PurePosixPath
 
 from einexus.data.download import fetch
-from einexus.data.ec import TEXT_FILES
 from einexus.data.mvsec import CalibrationFiles
 from einexus.data.sources import ec_sequence, mvsec_calibration, mvsec_recording
 from einexus.errors import DataError
 from einexus.io import atomic_path
+from einexus.names import EC_TEXT_FILES as TEXT_FILES
 
 
 def _download_options(params: dict, dataset: str = "mvsec") -> dict:

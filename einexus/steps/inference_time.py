@@ -48,7 +48,8 @@ from einexus.features import (
     window_mask,
 )
 from einexus.models.lightglue import LightGlueMatcher
-from einexus.models.reconstruction import RECONSTRUCTION_NAMES, Reconstructor, load_reconstructor
+from einexus.models.reconstruction import Reconstructor, load_reconstructor
+from einexus.names import BASELINE_DISPLAY_NAMES
 from einexus.provenance import provenance
 from einexus.reconstruct import to_uint8, window_voxel
 from einexus.report.inference_time import STAGES, write_inference_table
@@ -183,7 +184,7 @@ def pipeline_row(
         assert models.info is not None
         method, event_source = OURS, models.info.student_source
     else:
-        method, event_source = RECONSTRUCTION_NAMES[network.name], network.weights_source
+        method, event_source = BASELINE_DISPLAY_NAMES[network.name], network.weights_source
     return {
         "method": method,
         "extractor": models.extractor,
@@ -287,7 +288,7 @@ def inference_time_step(
                     run.log_metrics({f"{_slug(row)}_{s}": row[s] for s in STAGES})
             timed = {f.method for f in baselines}
             not_timed = {
-                RECONSTRUCTION_NAMES[b]: f"no {RECONSTRUCTION_NAMES[b]} weights (baselines.weights.{b})"
+                BASELINE_DISPLAY_NAMES[b]: f"no {BASELINE_DISPLAY_NAMES[b]} weights (baselines.weights.{b})"
                 for b in params["baselines"]["methods"]
                 if b not in timed
             }

@@ -16,7 +16,6 @@ import numpy as np
 import pandas as pd
 import torch
 
-from einexus.baseline_names import TRAINABLE_BASELINES
 from einexus.data.download import RemoteFile, fetch
 from einexus.data.reconstructed import Reconstruction, write_reconstruction
 from einexus.data.sequence import Sequence, open_sequences
@@ -26,12 +25,12 @@ from einexus.evaluate.reconstruction import reconstruction_metrics
 from einexus.features import DetectionConfig
 from einexus.io import atomic_path
 from einexus.models.reconstruction import (
-    RECONSTRUCTION_NAMES,
     build_reconstructor,
     load_reconstructor,
     save_reconstructor,
 )
 from einexus.models.registry import load_image_extractor
+from einexus.names import BASELINE_DISPLAY_NAMES, TRAINABLE_BASELINES
 from einexus.provenance import provenance
 from einexus.reconstruct import reconstruct_sequence, sequence_events, sequence_voxels
 from einexus.report.figure_reconstructions import ReconstructionRow, plot_reconstructions
@@ -79,7 +78,7 @@ def reconstructed_features_step(
             expected = f"one baseline's reconstruction of each of {sorted(seqs)}"
             raise DataError(reconstructions[0], f"expected {expected}, got {got}")
         (method,) = methods
-        display = RECONSTRUCTION_NAMES[method]
+        display = BASELINE_DISPLAY_NAMES[method]
         sources = sorted({r.weights_source for r in recons.values()})
         if len(sources) != 1:
             raise DataError(reconstructions[0], f"the reconstructions come from different weights: {sources}")
@@ -188,7 +187,7 @@ def figure_reconstructions_step(
                 raise DataError(path, "holds no recorded quality (rerun its reconstruct rule)")
             quality.append(
                 {
-                    "method": RECONSTRUCTION_NAMES[rec.method],
+                    "method": BASELINE_DISPLAY_NAMES[rec.method],
                     "sequence": name,
                     "weights": rec.weights_source,
                     **recorded,
@@ -199,7 +198,7 @@ def figure_reconstructions_step(
         for name, seq in seqs.items():
             half = len(seq.image_t) // 2  # the second half: the networks have seen events for a while
             for index in half + evenly_spaced(len(seq.image_t) - half, count):
-                panels = [(RECONSTRUCTION_NAMES[r.method], r.image(int(index))) for r in by_sequence[name]]
+                panels = [(BASELINE_DISPLAY_NAMES[r.method], r.image(int(index))) for r in by_sequence[name]]
                 rows.append(ReconstructionRow(f"{name} frame {index}", seq.image(int(index)), panels))
     plot_reconstructions(rows, Path(out))
     with atomic_path(Path(table)) as tmp:

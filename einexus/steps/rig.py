@@ -24,7 +24,7 @@ from einexus.evaluate.rig import evaluate_rig_pairs
 from einexus.evaluate.summary import summarize, summary_metrics
 from einexus.features import DetectionConfig, Features, image_features, student_event_features
 from einexus.io import write_csv
-from einexus.models.reconstruction import RECONSTRUCTION_NAMES
+from einexus.names import BASELINE_DISPLAY_NAMES
 from einexus.provenance import provenance
 from einexus.steps.data import sequence_seed, synthetic_spec
 from einexus.steps.evaluate import OURS, JobModels, select_frames
@@ -72,10 +72,10 @@ def _method_name(method: str) -> str:
     """The display name of a CLI method: ``ours`` or a reconstruction baseline's registry name."""
     if method == "ours":
         return OURS
-    if method in RECONSTRUCTION_NAMES:
-        return RECONSTRUCTION_NAMES[method]
+    if method in BASELINE_DISPLAY_NAMES:
+        return BASELINE_DISPLAY_NAMES[method]
     raise EinexusError(
-        f"rig rpe: unknown method {method!r}; expected ours or one of {', '.join(RECONSTRUCTION_NAMES)}"
+        f"rig rpe: unknown method {method!r}; expected ours or one of {', '.join(BASELINE_DISPLAY_NAMES)}"
     )
 
 

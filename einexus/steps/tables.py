@@ -18,10 +18,11 @@ def table_step(
     summaries: list[Path],
     out_csv: Path,
     out_md: Path,
+    out_runs: Path,
     run_id: Path,
     not_run: tuple[str, ...] = (),
 ) -> None:
-    """Table ``table`` (one of ``report.tables.TABLES``) as CSV and Markdown.
+    """Table ``table`` (one of ``report.tables.TABLES``) as CSV and Markdown; row run ids in ``out_runs``.
 
     ``not_run``: ``extractor|method|matcher|reason`` rows the workflow could not produce.
     """
@@ -30,12 +31,13 @@ def table_step(
     prov = provenance(params, params.get("seed"))
     with job_run("tables", table, params, {"rule": f"table_{table}", **prov}, run_id) as run:
         rows = load_summaries(summaries, task=spec.task)
-        df = write_table(table, rows, Path(out_csv), Path(out_md), missing)
+        df = write_table(table, rows, Path(out_csv), Path(out_md), Path(out_runs), missing)
         run.log_metrics(
             {"num_rows": len(df), "num_paper_rows": int(df[spec.paper_metrics[0] + "_paper"].notna().sum())}
         )
         run.log_artifact(out_csv)
         run.log_artifact(out_md)
+        run.log_artifact(out_runs)
 
 
 def figure_temporal_step(

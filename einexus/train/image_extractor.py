@@ -432,9 +432,7 @@ def silk_keypoint_loss(logits: Tensor, positive: Tensor, valid: Tensor) -> Tenso
     return (loss * valid).sum() / valid.sum().clamp(min=1)
 
 
-def cell_targets(
-    margin: Tensor, valid: Tensor, height: int, width: int, cell: int
-) -> tuple[Tensor, Tensor]:
+def cell_targets(margin: Tensor, valid: Tensor, height: int, width: int, cell: int) -> tuple[Tensor, Tensor]:
     """``(target [B, cell^2+1, h, w], cell_valid [B, h, w])`` for SuperPoint's 65-way head.
 
     ``margin``: float ``[B, H*W]`` (``superpoint_matchable``; matchable where > 0), ``valid``: bool

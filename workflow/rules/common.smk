@@ -7,13 +7,9 @@ import sys
 from pathlib import Path
 
 from einexus import __version__
-from einexus.baseline_names import TRAINABLE_BASELINES
 from einexus.config import ec_view, resolve
-from einexus.data.ec import TEXT_FILES as EC_TEXT_FILES
-from einexus.data.mvsec import scene_of
 from einexus.errors import ConfigError
-from einexus.models.reconstruction import RECONSTRUCTION_NAMES
-from einexus.models.registry import EXTRACTORS
+from einexus.names import BASELINE_DISPLAY_NAMES, EC_TEXT_FILES, EXTRACTORS, TRAINABLE_BASELINES, scene_of
 
 try:
     CFG = resolve(config, Path(workflow.current_basedir).parent / "schemas" / "config.schema.yaml")
@@ -243,7 +239,7 @@ RIG_TRAIN = RIG["train"]
 RIG_TEST = RIG["test"]
 RIG_EXTRACTORS = RIG["extractors"]
 RIG_DT_MS = LFD["dt_ms"]  # Ours on the rig is the main student (MAIN_STUDENT), distilled on the rig's data
-RIG_BASELINE = "hypere2vid"  # the paper's reconstruction row
+RIG_BASELINE = RIG["baseline"]
 
 
 def rig_file(camera, sequence):

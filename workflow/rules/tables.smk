@@ -45,17 +45,17 @@ NOT_RUN = {
         f"{e}|{m}|LG (f.t.)|no official {e} image-image LightGlue offline (lightglue.official.{e})"
         for e in LG["finetune"]
         if not lightglue_official(e)
-        for m in ["Image-Image", *(RECONSTRUCTION_NAMES[b] for b in RUN_BASELINES)]
+        for m in ["Image-Image", *(BASELINE_DISPLAY_NAMES[b] for b in RUN_BASELINES)]
     ]
     + [
-        f"{e}|{RECONSTRUCTION_NAMES[b]}|{m}|no {RECONSTRUCTION_NAMES[b]} weights offline (baselines.weights.{b}: "
+        f"{e}|{BASELINE_DISPLAY_NAMES[b]}|{m}|no {BASELINE_DISPLAY_NAMES[b]} weights offline (baselines.weights.{b}: "
         "a path, or download with internet)"
         for e in EXTRACTORS
         for b in SKIPPED_BASELINES
         for m in ["MNN", "LG (f.s.)", "LG (f.t.)"][: 1 + len(image_image_matcher_slugs(e))]
     ],
     "table_ec_rpe": [
-        f"{e}|{RECONSTRUCTION_NAMES[b]}|MNN|no {RECONSTRUCTION_NAMES[b]} weights offline (baselines.weights.{b}: "
+        f"{e}|{BASELINE_DISPLAY_NAMES[b]}|MNN|no {BASELINE_DISPLAY_NAMES[b]} weights offline (baselines.weights.{b}: "
         "a path, or download with internet)"
         for e in EC_EXTRACTORS
         for b in SKIPPED_BASELINES
@@ -74,6 +74,7 @@ rule table:
     output:
         csv="results/{file}.csv",
         markdown="results/{file}.md",
+        runs="results/{file}.runs.csv",
         run_id="results/{file}.csv.run_id",
     params:
         cfg=lambda w: params_json("evaluation"),
@@ -87,7 +88,7 @@ rule table:
         "logs/bench/{file}.tsv"
     shell:
         "einexus table --params {params.cfg:q} --table {params.table} --summaries {input:q} --out {output.csv}"
-        " --markdown {output.markdown} --run-id {output.run_id} {params.not_run} &> {log}"
+        " --markdown {output.markdown} --runs {output.runs} --run-id {output.run_id} {params.not_run} &> {log}"
 
 
 rule figure_temporal:

@@ -183,7 +183,7 @@ properties:
   evimo2:
     type: object
     additionalProperties: false
-    required: [train, test, extractors, num_pairs, synthetic]
+    required: [train, test, extractors, baseline, num_pairs, synthetic]
     properties:
       train: {$ref: "#/definitions/ec_sequence_list"}
       test: {$ref: "#/definitions/ec_sequence_list"}
@@ -192,6 +192,7 @@ properties:
         minItems: 1
         uniqueItems: true
         items: {type: string, enum: [superpoint, silk, disk]}
+      baseline: {type: string, enum: [e2vid_plus, hypere2vid]}
       num_pairs: {type: integer, minimum: 1}
       synthetic:
         type: object

@@ -1,0 +1,25 @@
+"""The names that the Snakefile and the command line build paths and choices from, importable without torch.
+
+Why a module of its own: the Snakefile is parsed on every ``snakemake`` call, dry runs included, and the CLI
+parses its arguments before any model is loaded. Importing the registries themselves would pull in torch,
+OpenCV and pandas for a handful of strings. The registries check that they agree with these names (tested).
+"""
+
+import re
+
+# models.registry.ARCHITECTURES' keys and display names, in the tables' row order
+EXTRACTORS = ("superpoint", "silk", "disk")
+EXTRACTOR_DISPLAY_NAMES = {"superpoint": "SuperPoint", "silk": "SiLK", "disk": "DISK"}
+
+# models.reconstruction.RECONSTRUCTION_METHODS' keys and display names
+BASELINES = ("e2vid_plus", "hypere2vid", "firenet")
+BASELINE_DISPLAY_NAMES = {"e2vid_plus": "E2VID+", "hypere2vid": "HyperE2VID", "firenet": "FireNet"}
+TRAINABLE_BASELINES = ("e2vid_plus", "hypere2vid")  # FireNet runs with its official weights only
+
+# The Event Camera Dataset's text files in each sequence folder; beside them: images/*.png
+EC_TEXT_FILES = ("events.txt", "images.txt", "groundtruth.txt", "calib.txt")
+
+
+def scene_of(sequence: str) -> str:
+    """MVSEC names sequences ``{scene}{n}``: indoor_flying4 belongs to the indoor_flying calibration."""
+    return re.sub(r"\d+$", "", sequence)
