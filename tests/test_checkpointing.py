@@ -97,7 +97,7 @@ def train(workdir, stop_after=None, *, sigkill=False, perturb=None):
     total, every = CONFIG["steps"], CONFIG["every"]
     assert stop_after is None or stop_after % every == 0 or stop_after == total
     deterministic, threads = torch.are_deterministic_algorithms_enabled(), torch.get_num_threads()
-    torch.use_deterministic_algorithms(True)  # the caller's business (see checkpointing's docstring)
+    torch.use_deterministic_algorithms(True)  # as deterministic_algorithms() does for einexus' own loops
     torch.set_num_threads(
         1
     )  # results depend on the thread count (1 vs 2 differ here); also fast on busy CPUs
@@ -390,3 +390,36 @@ def test_cuda_states_are_captured_and_restored_per_device(monkeypatch):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.warns(UserWarning, match="CUDA is not available"):
         captured.restore()
+
+
+def test_every_training_loop_runs_with_deterministic_kernels_and_restores_the_setting():
+    from einexus.train.checkpointing import deterministic_algorithms
+    from einexus.train.image_extractor import train_image_extractor
+    from einexus.train.lfd import train_student
+    from einexus.train.lightglue import train_lightglue
+    from einexus.train.reconstruction import train_reconstructor
+
+    seen = []
+
+    @deterministic_algorithms()
+    def probe() -> None:
+        seen.append(
+            (
+                torch.are_deterministic_algorithms_enabled(),
+                torch.is_deterministic_algorithms_warn_only_enabled(),
+            )
+        )
+
+    before = (
+        torch.are_deterministic_algorithms_enabled(),
+        torch.is_deterministic_algorithms_warn_only_enabled(),
+    )
+    probe()
+    probe()
+    assert seen == [(True, True), (True, True)]
+    assert (
+        torch.are_deterministic_algorithms_enabled(),
+        torch.is_deterministic_algorithms_warn_only_enabled(),
+    ) == before
+    for train in (train_image_extractor, train_student, train_lightglue, train_reconstructor):
+        assert hasattr(train, "__wrapped__"), f"{train.__name__} is not under deterministic_algorithms()"

@@ -27,19 +27,20 @@ The loop pattern (``step`` counts completed optimiser steps; the checkpoint's ``
 
 The checkpoint written at ``step == total`` is the final model file's precursor. Seed everything *before*
 ``resume_or_start`` (a resume overwrites the seeded states). Bit-identical resumption also needs
-deterministic kernels, which is the caller's business: ``torch.use_deterministic_algorithms(True)`` (and
-``CUBLAS_WORKSPACE_CONFIG=:4096:8`` on CUDA), the same torch build, device and thread count. CPU results
+deterministic kernels: every training function here runs under ``deterministic_algorithms`` (and CUDA also
+needs ``CUBLAS_WORKSPACE_CONFIG=:4096:8``), with the same torch build, device and thread count. CPU results
 depend on ``torch.get_num_threads()`` (a tiny conv net trained with 1 and 2 threads ends differently), so put
 the thread count in ``config`` if a resume may run with other ``--cores``: a mismatch is then refused.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import random
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,21 @@ _NDARRAY = "__ndarray_dtype__"  # marks a numpy array stored as {"__ndarray_dtyp
 
 
 # --- RNG state ----------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def deterministic_algorithms() -> Iterator[None]:
+    """Deterministic kernels while it is open (warn, not fail, where an op has none); also a decorator.
+
+    Every training function runs under it, so that a seed gives the same weights in any run and a resumed
+    run ends where an uninterrupted one does (on a GPU too, where atomics make some kernels vary)."""
+    enabled = torch.are_deterministic_algorithms_enabled()
+    warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(enabled, warn_only=warn_only)
 
 
 def _encode(value: Any) -> Any:

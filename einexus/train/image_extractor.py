@@ -58,11 +58,10 @@ resume under anything else is refused.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import math
 import os
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,7 +75,7 @@ from einexus.errors import EinexusError
 from einexus.models.checkpoints import ImageExtractor
 from einexus.models.keypoints import sample_descriptors
 from einexus.models.registry import new_image_extractor
-from einexus.train.checkpointing import resume_or_start, save_checkpoint
+from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
 from einexus.train.homographies import (
     HomographyRanges,
     PhotometricNoise,
@@ -502,20 +501,6 @@ def warmup_cosine(warmup_steps: int, total_steps: int) -> Callable[[int], float]
     return factor
 
 
-@contextlib.contextmanager
-def deterministic_algorithms() -> Iterator[None]:
-    """Deterministic kernels for the duration of training (warn, not fail, where none exists)."""
-    previous = (
-        torch.are_deterministic_algorithms_enabled(),
-        torch.is_deterministic_algorithms_warn_only_enabled(),
-    )
-    torch.use_deterministic_algorithms(True, warn_only=True)
-    try:
-        yield
-    finally:
-        torch.use_deterministic_algorithms(previous[0], warn_only=previous[1])
-
-
 def initial_model(extractor: str, seed: int) -> ImageExtractor:
     """The seeded random initialisation training starts from (global torch RNG left untouched).
 
@@ -538,6 +523,7 @@ def trained_label(config: TrainingConfig, seed: int) -> str:
     return f"trained:einexus self-supervised homographic, {config.steps} steps, seed {seed}"
 
 
+@deterministic_algorithms()
 def train_image_extractor(
     extractor: str,
     images: TrainingImages,
@@ -584,7 +570,7 @@ def train_image_extractor(
         desc=f"train {extractor}",
         mininterval=float(os.environ.get("TQDM_MININTERVAL", 10)),
     )
-    with deterministic_algorithms(), progress:
+    with progress:
         for step in progress:
             views0, views1, H = (t.to(device) for t in draw_batch(images, rng, config))
             loss, parts = training_loss(model, views0, views1, H, config)

@@ -25,7 +25,7 @@ from einexus.evaluate.metrics import descriptor_angle_deg, nearest_neighbour_pai
 from einexus.events import event_mask, represent
 from einexus.features import extract_features
 from einexus.models.event_extractor import EventExtractor
-from einexus.train.checkpointing import resume_or_start, save_checkpoint
+from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
 from einexus.train.lfd_data import TeacherCache
 from einexus.train.losses import lfd_loss
 from einexus.train.score_prior import logit_statistics
@@ -113,6 +113,7 @@ def validate(
     return {"val_repeatability@1": float(np.mean(reps)), "val_vda@1": float(np.mean(vdas)) if vdas else 180.0}
 
 
+@deterministic_algorithms()
 def train_student(
     student: EventExtractor,
     cache: TeacherCache,

@@ -22,7 +22,7 @@ from tqdm import tqdm
 from einexus.errors import EinexusError
 from einexus.gt_matches import IGNORE
 from einexus.models.lightglue import layer_outputs, matches_from_assignment
-from einexus.train.checkpointing import resume_or_start, save_checkpoint
+from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
 from einexus.train.lightglue_data import PairSet
 from einexus.train.lightglue_loss import lightglue_loss
 
@@ -95,6 +95,7 @@ def _validated(on_validate: Validation, step: int, model: LightGlue) -> dict[str
     return metrics
 
 
+@deterministic_algorithms()
 def train_lightglue(
     model: LightGlue,
     train: PairSet,

@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from einexus.errors import EinexusError
 from einexus.models.reconstruction import Reconstructor
-from einexus.train.checkpointing import resume_or_start, save_checkpoint
+from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
 
 LOSSES = ("l1", "ssim")
 
@@ -134,6 +134,7 @@ def window_loss(
     return {"total": rec + temporal_weight * tem, "reconstruction": rec, "temporal": tem}
 
 
+@deterministic_algorithms()
 def train_reconstructor(
     model: Reconstructor,
     sequences: list[TrainingSequence],
