@@ -504,7 +504,7 @@ def write_table(
     out_runs: Path,
     not_run: tuple[NotRun, ...] = (),
 ) -> pd.DataFrame:
-    """Build table ``name`` and write its CSV, Markdown and runs CSV atomically; returns the table.
+    """Build table ``name`` and write its CSV, Markdown and runs CSV atomically; returns it with ``run_id``.
 
     Each row's MLflow run id goes to ``out_runs`` (the row's key columns and ``run_id``), not into the
     table: run ids are random, and the same config must give byte-identical tables in any clone.

@@ -2,9 +2,10 @@
 sequences, reproject RGB into the event camera for distillation, and estimate the extrinsic relative pose.
 
 Methods of the pose evaluation: ``Ours`` (the student distilled on the reprojected sequences, on the event
-window ``[t - infer_dt, t)``) and a reconstruction baseline (``HyperE2VID``: E_I on the network's frame at
-``t``, reconstructed from the event camera's events). Side 1 is always E_I on the RGB frame at ``t``; the
-matcher is MNN. LightGlue on the rig is not part of this experiment here.
+window ``[t - infer_dt, t)``) and a reconstruction baseline (``evimo2.baseline``, HyperE2VID as in the
+supplement: E_I on the network's frame at ``t``, reconstructed from the event camera's events). Side 1 is
+always E_I on the RGB frame at ``t``; the matcher is MNN. LightGlue on the rig is not part of this
+experiment here.
 """
 
 from __future__ import annotations
