@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 
 
-def run_snakemake(
+def snakemake_call(
     workdir: Path,
     *targets: str,
     cores: int = 2,
@@ -23,8 +23,9 @@ def run_snakemake(
     config: tuple[str, ...] = (),
     snakefile: Path = ROOT / "Snakefile",
     extra_env: dict[str, str] | None = None,
-) -> subprocess.CompletedProcess:
-    """Run the project's Snakefile in ``workdir`` (holding its own config.yaml), as a user would.
+) -> tuple[list[str], dict[str, str]]:
+    """The command line and environment that run the project's Snakefile in ``workdir`` (holding its own
+    config.yaml) on the smoke preset, as a user would.
 
     ``extra_env`` is laid over the environment after the default sqlite store, so it may name another."""
     env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{workdir / 'mlflow.db'}", **(extra_env or {})}
@@ -45,7 +46,13 @@ def run_snakemake(
         "preset=smoke",
         *config,
     ]
-    # the smoke DAG (MVSEC and EC, about 160 jobs) takes 10-15 min on two busy cores; a hang still ends
+    return cmd, env
+
+
+def run_snakemake(workdir: Path, *targets: str, **options) -> subprocess.CompletedProcess:
+    """``snakemake_call(workdir, *targets, **options)``, run to the end."""
+    cmd, env = snakemake_call(workdir, *targets, **options)
+    # the smoke DAG (MVSEC and EC, about 150 jobs) takes 10-15 min on two busy cores; a hang still ends
     return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=2400)
 
 
