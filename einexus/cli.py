@@ -351,10 +351,10 @@ def _cmd_reconstructed_features(args: argparse.Namespace) -> None:
 
 
 def _cmd_figure_reconstructions(args: argparse.Namespace) -> None:
-    from einexus.steps.reconstruction import figure_reconstructions_step
+    from einexus.steps.figure_reconstructions import figure_reconstructions_step
 
     figure_reconstructions_step(
-        _params(args.params), args.reconstructions, args.sequences, args.out, args.table
+        _params(args.params), args.reconstructions, args.sequences, args.out, args.table, args.runs
     )
 
 
@@ -689,6 +689,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sequences", type=Path, nargs="+", required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--table", type=Path, required=True, help="the reconstructions' MSE and SSIM (CSV)")
+    p.add_argument("--runs", type=Path, required=True, help="each row's reconstruct run id (CSV)")
 
     p = add("table", _cmd_table, "one of the paper's tables from evaluation summaries")
     p.add_argument("--params", required=True)

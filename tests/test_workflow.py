@@ -201,6 +201,9 @@ def test_reconstructions_are_shown_and_their_quality_recorded(smoke_run):
     assert quality["method"].tolist() == list(BASELINES) and set(quality["sequence"]) == {"indoor_flying4"}
     assert quality["ssim"].between(-1, 1).all() and (quality["mse"] > 0).all()
     assert (smoke_run / "results/figure_reconstructions.png").stat().st_size > 10_000
+    runs = pd.read_csv(smoke_run / "results/table_reconstruction.runs.csv")
+    assert runs[["method", "sequence"]].equals(quality[["method", "sequence"]]) and "run_id" not in quality
+    quality["run_id"] = runs["run_id"]
     with sqlite3.connect(smoke_run / "mlflow.db") as db:
         for row in quality.itertuples():
             status = db.execute("SELECT status FROM runs WHERE run_uuid = ?", (row.run_id,)).fetchone()

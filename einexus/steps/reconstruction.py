@@ -13,7 +13,6 @@ import contextlib
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 
 from einexus.data.download import RemoteFile, fetch
@@ -23,7 +22,6 @@ from einexus.errors import DataError, EinexusError
 from einexus.evaluate.image_store import write_image_features
 from einexus.evaluate.reconstruction import reconstruction_metrics
 from einexus.features import DetectionConfig
-from einexus.io import atomic_path
 from einexus.models.reconstruction import (
     build_reconstructor,
     load_reconstructor,
@@ -33,13 +31,11 @@ from einexus.models.registry import load_image_extractor
 from einexus.names import BASELINE_DISPLAY_NAMES, TRAINABLE_BASELINES
 from einexus.provenance import provenance
 from einexus.reconstruct import reconstruct_sequence, sequence_events, sequence_voxels
-from einexus.report.figure_reconstructions import ReconstructionRow, plot_reconstructions
-from einexus.steps.evaluate import evenly_spaced, read_rpe_pairs, similarity_frames
+from einexus.steps.evaluate import read_rpe_pairs, similarity_frames
 from einexus.tracking import job_run
 from einexus.train.reconstruction import ReconstructionParams, TrainingSequence, train_reconstructor
 
 FIRENET_FILE = "firenet/model.pth"  # its name under a mirror folder (download.mirror, $EINEXUS_MIRROR)
-QUALITY_COLUMNS = ["method", "sequence", "weights", "mse", "ssim", "num_frames", "run_id"]
 
 
 def download_firenet_step(params: dict, out: Path) -> None:
@@ -164,42 +160,3 @@ def reconstruct_step(
             summary = {k: float(np.mean(v)) for k, v in quality.items()}
             run.log_metrics({f"mean_{k}": v for k, v in summary.items()})
             write_reconstruction(out, frames, t, method, source, seq.name, summary, run.run_id)
-
-
-def figure_reconstructions_step(
-    params: dict, reconstructions: list[Path], sequences: list[Path], out: Path, table: Path
-) -> None:
-    """Ground truth beside every baseline's reconstruction on ``figure_frames`` frames of each test sequence,
-    and the table of their recorded quality (``table``: one row per baseline and sequence)."""
-    count = int(params["baselines"]["figure_frames"])
-    rows, quality = [], []
-    with contextlib.ExitStack() as stack:
-        seqs = open_sequences(stack, sequences)
-        by_sequence: dict[str, list[Reconstruction]] = {name: [] for name in seqs}
-        for path in reconstructions:
-            name = Path(path).stem
-            if name not in seqs:
-                raise DataError(path, f"reconstructs {name!r}, which is not among the test sequences")
-            rec = stack.enter_context(Reconstruction.open(path, seqs[name].image_t))
-            by_sequence[name].append(rec)
-            recorded = rec.quality
-            if not rec.run_id or set(recorded) != {"mse", "ssim"}:
-                raise DataError(path, "holds no recorded quality (rerun its reconstruct rule)")
-            quality.append(
-                {
-                    "method": BASELINE_DISPLAY_NAMES[rec.method],
-                    "sequence": name,
-                    "weights": rec.weights_source,
-                    **recorded,
-                    "num_frames": len(rec.image_t),
-                    "run_id": rec.run_id,
-                }
-            )
-        for name, seq in seqs.items():
-            half = len(seq.image_t) // 2  # the second half: the networks have seen events for a while
-            for index in half + evenly_spaced(len(seq.image_t) - half, count):
-                panels = [(BASELINE_DISPLAY_NAMES[r.method], r.image(int(index))) for r in by_sequence[name]]
-                rows.append(ReconstructionRow(f"{name} frame {index}", seq.image(int(index)), panels))
-    plot_reconstructions(rows, Path(out))
-    with atomic_path(Path(table)) as tmp:
-        pd.DataFrame(quality, columns=QUALITY_COLUMNS).to_csv(tmp, index=False)

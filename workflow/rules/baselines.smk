@@ -137,6 +137,7 @@ rule figure_reconstructions:
     output:
         png="results/figure_reconstructions.png",
         csv="results/table_reconstruction.csv",
+        runs="results/table_reconstruction.runs.csv",
     params:
         cfg=lambda w: params_json("baselines"),
     log:
@@ -145,4 +146,4 @@ rule figure_reconstructions:
         "logs/bench/figure_reconstructions.tsv"
     shell:
         "einexus figure-reconstructions --params {params.cfg:q} --reconstructions {input.reconstructions:q}"
-        " --sequences {input.sequences} --out {output.png} --table {output.csv} &> {log}"
+        " --sequences {input.sequences} --out {output.png} --table {output.csv} --runs {output.runs} &> {log}"
