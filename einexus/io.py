@@ -61,3 +61,14 @@ def write_csv(df: pd.DataFrame, path: str | Path) -> None:
     """Write a table to ``path`` atomically, without its index."""
     with atomic_path(path) as tmp:
         df.to_csv(tmp, index=False)
+
+
+def write_csv_and_runs(df: pd.DataFrame, keys: list[str], path: str | Path, runs: str | Path) -> pd.DataFrame:
+    """``df`` without its ``run_id`` column to ``path``, and its ``keys`` with ``run_id`` to ``runs``.
+
+    Why: MLflow run ids are random, so a result table that held them could never be byte-identical across
+    clones; the runs file keeps each row traceable. Returns the table as written."""
+    write_csv(df[[*keys, "run_id"]], runs)
+    table = df.drop(columns="run_id")
+    write_csv(table, path)
+    return table

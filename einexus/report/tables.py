@@ -18,7 +18,7 @@ from typing import Any
 import pandas as pd
 
 from einexus.errors import DataError, EinexusError
-from einexus.io import write_csv, write_text_atomic
+from einexus.io import write_csv_and_runs, write_text_atomic
 from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS
 from einexus.report.reference import load_reference
 from einexus.report.summaries import TASK_METRICS, Summary
@@ -511,9 +511,7 @@ def write_table(
     """
     df = build_table(name, summaries, not_run)
     spec = table_spec(name)
-    write_csv(df[[*spec.key_columns, "run_id"]], out_runs)
-    table = df.drop(columns="run_id")
-    write_csv(table, out_csv)
+    table = write_csv_and_runs(df, list(spec.key_columns), out_csv, out_runs)
     policy = tuple(sorted({s.count_failures for s in summaries if s.count_failures}))
     text = markdown_document(spec.title, table, summaries[0].dataset, policy, out_runs.name, spec.note)
     write_text_atomic(out_md, text)

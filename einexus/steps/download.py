@@ -15,7 +15,7 @@ from einexus.data.mvsec import CalibrationFiles
 from einexus.data.sources import ec_sequence, mvsec_calibration, mvsec_recording
 from einexus.errors import DataError
 from einexus.io import atomic_path
-from einexus.names import EC_TEXT_FILES as TEXT_FILES
+from einexus.names import EC_TEXT_FILES
 
 
 def _download_options(params: dict, dataset: str = "mvsec") -> dict:
@@ -53,7 +53,7 @@ def _ec_member(name: str) -> str | None:
     ``boxes_rotation/events.txt``, is dropped; nothing can land outside the folder."""
     parts = PurePosixPath(name).parts
     for rel in (parts, parts[1:]):
-        if len(rel) == 1 and rel[0] in TEXT_FILES:
+        if len(rel) == 1 and rel[0] in EC_TEXT_FILES:
             return rel[0]
         if len(rel) == 2 and rel[0] == "images" and rel[1].endswith(".png"):
             return "/".join(rel)
@@ -75,11 +75,11 @@ def download_ec_sequence_step(params: dict, sequence: str, out_dir: Path) -> Non
                 target = None if info.is_dir() else _ec_member(info.filename)
                 if target is not None:
                     wanted[target] = info
-            for name in TEXT_FILES:
+            for name in EC_TEXT_FILES:
                 if name not in wanted:
                     raise DataError(archive, f"the archive has no {name}")
             # frames first, the text files last: a listed frame is always there
-            for target in sorted(wanted, key=lambda name: name in TEXT_FILES):
+            for target in sorted(wanted, key=lambda name: name in EC_TEXT_FILES):
                 with zf.open(wanted[target]) as source, atomic_path(out_dir / target) as tmp:
                     tmp.write_bytes(source.read())
     except zipfile.BadZipFile as error:

@@ -15,7 +15,7 @@ import pandas as pd
 from einexus.data.reconstructed import Reconstruction
 from einexus.data.sequence import open_sequences
 from einexus.errors import DataError
-from einexus.io import write_csv
+from einexus.io import write_csv_and_runs
 from einexus.names import BASELINE_DISPLAY_NAMES
 from einexus.report.figure_reconstructions import ReconstructionRow, plot_reconstructions
 from einexus.steps.evaluate import evenly_spaced
@@ -60,5 +60,4 @@ def figure_reconstructions_step(
                 rows.append(ReconstructionRow(f"{name} frame {index}", seq.image(int(index)), panels))
     plot_reconstructions(rows, Path(out))
     df = pd.DataFrame(quality, columns=[*QUALITY_COLUMNS, "run_id"])
-    write_csv(df[["method", "sequence", "run_id"]], Path(runs))
-    write_csv(df[QUALITY_COLUMNS], Path(table))
+    write_csv_and_runs(df, ["method", "sequence"], Path(table), Path(runs))
