@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import glob
+import io
 import os
 import tempfile
 from collections.abc import Iterator
@@ -12,7 +13,8 @@ from typing import TYPE_CHECKING
 
 from einexus.errors import UNWRITABLE, OutputError
 
-if TYPE_CHECKING:  # pandas is imported by the callers; this module stays light
+if TYPE_CHECKING:  # pandas and h5py are imported by the callers; this module stays light
+    import h5py
     import pandas as pd
 
 _UMASK = os.umask(0)
@@ -49,6 +51,80 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 def _unwritable(path: Path, err: OSError) -> OutputError:
     return OutputError(path, f"cannot be written: {os.strerror(err.errno)}")
+
+
+class _WriteGuard(io.RawIOBase):
+    """A file that never lets a failed write reach libhdf5: the first ``OSError`` of a write, truncate or
+    flush is kept in ``error`` and the call reports success (writes past it are skipped).
+
+    Why: libhdf5 (h5py 3.16, HDF5 2.0) crashes with SIGSEGV while closing a file whose writes failed, e.g. on
+    a full disk, so the job would die before it could say why. Behind this guard the file closes normally,
+    and ``atomic_h5`` raises the kept error once it has."""
+
+    def __init__(self, raw: io.RawIOBase):
+        super().__init__()
+        self._raw = raw
+        self.error: OSError | None = None
+
+    def readable(self) -> bool:
+        return True
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        return self._raw.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._raw.tell()
+
+    def readinto(self, buffer) -> int:
+        return self._raw.readinto(buffer)
+
+    def write(self, data) -> int:
+        size = memoryview(data).nbytes
+        if self.error is None:
+            try:
+                self._raw.write(data)  # unbuffered: all of it, or an OSError
+                return size
+            except OSError as err:
+                self.error = err
+        self._raw.seek(size, io.SEEK_CUR)
+        return size
+
+    def truncate(self, size: int | None = None) -> int:
+        try:
+            return self._raw.truncate(size)
+        except OSError as err:
+            self.error = self.error or err
+            return self.tell() if size is None else size
+
+    def flush(self) -> None:
+        try:
+            self._raw.flush()
+        except OSError as err:
+            self.error = self.error or err
+
+
+@contextlib.contextmanager
+def atomic_h5(path: str | Path) -> Iterator[h5py.File]:
+    """A new HDF5 file at ``path``, written atomically (``atomic_path``) through ``_WriteGuard``: on a full
+    disk or a lost write permission the block ends in ``OutputError`` ("cannot be written: ...")."""
+    import h5py
+
+    with atomic_path(path) as tmp:
+        with open(tmp, "r+b", buffering=0) as raw:
+            guard = _WriteGuard(raw)
+            try:
+                with h5py.File(guard, "w") as h5:
+                    yield h5
+            finally:
+                if guard.error is not None:  # the cause, also of any error met reading back its writes
+                    err = guard.error
+                    raise OSError(err.errno, err.strerror, str(tmp)) from None
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:

@@ -15,7 +15,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import subprocess
 import sys
 from collections.abc import Callable, Iterator
@@ -40,7 +39,7 @@ from einexus.evaluate import pose, similarity
 from einexus.evaluate.summary import summarize
 from einexus.features import Features, MatcherConfig
 from einexus.geometry import make_pose
-from einexus.io import write_text_atomic
+from einexus.io import atomic_h5, write_text_atomic
 
 SEQ = "indoor_flying1"
 DATA = f"{SEQ}_data.hdf5"
@@ -377,24 +376,52 @@ def test_rectify_into_a_read_only_folder_is_one_line(read_only, good, store, mon
     assert os.listdir(read_only) == []
 
 
-def test_rectify_onto_a_full_disk_leaves_no_result(full_disk, good, store):
-    """libhdf5 may crash while closing a file whose writes failed, so this runs in its own process: it must
-    fail (one line, or that crash) and leave no result; the temporary a crash leaves goes on the next try."""
+def test_rectify_onto_a_full_disk_is_one_line(full_disk, good, store):
+    """In its own process, because libhdf5 crashes when it closes a file whose writes failed unless every
+    HDF5 output goes through ``io.atomic_h5``: one line, exit 2, no result and no temporary; then, with
+    space again, the same command succeeds."""
     env = {**os.environ, "MLFLOW_TRACKING_URI": store}
     out = full_disk / "out.h5"
     cmd = [sys.executable, "-m", "einexus", *_rectify_argv(good, out)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
-    print(f"\nrectify onto a full disk: exit status {proc.returncode}")
-    assert proc.returncode in (2, -signal.SIGSEGV), proc.stderr[-2000:]
-    if proc.returncode == 2:
-        line = proc.stderr.strip().splitlines()[-1]
-        assert line == f"einexus rectify: error: {out}: cannot be written: No space left on device", line
-        assert sorted(os.listdir(full_disk)) == ["filler"]
-    assert not out.exists() and not Path(f"{out}.run_id").exists()
-    (full_disk / "filler").write_bytes(b"")  # space again: the rerun succeeds and sweeps any temporary
+    assert proc.returncode == 2, f"exit status {proc.returncode}: {proc.stderr[-2000:]}"
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line == f"einexus rectify: error: {out}: cannot be written: No space left on device", line
+    assert sorted(os.listdir(full_disk)) == ["filler"]
+    (full_disk / "filler").write_bytes(b"")  # space again
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert sorted(os.listdir(full_disk)) == ["filler", "out.h5", "out.h5.run_id"]
+
+
+@pytest.mark.parametrize("free_kib", [4, 512])
+def test_hdf5_output_on_a_full_disk_is_an_output_error(full_disk, free_kib):
+    """The disk fills at the file's first write, or in the middle of its chunked datasets."""
+    (full_disk / "filler").write_bytes(b"\0" * ((16 << 20) - (free_kib << 10)))
+    out = full_disk / "store.h5"
+    with pytest.raises(OutputError) as err, atomic_h5(out) as h5:
+        events = h5.create_dataset("t", (0,), np.float64, maxshape=(None,), chunks=(1 << 14,))
+        for _ in range(64):
+            n = events.shape[0]
+            events.resize((n + 20_000,))
+            events[n:] = np.arange(20_000)
+    assert str(err.value) == f"{out}: cannot be written: No space left on device"
+    assert sorted(os.listdir(full_disk)) == ["filler"]
+
+
+def test_atomic_h5_writes_what_h5py_reads(tmp_path):
+    out = tmp_path / "store.h5"
+    with atomic_h5(out) as h5:
+        h5.create_dataset(
+            "images", data=np.arange(3 * 40 * 50, dtype=np.uint8).reshape(3, 40, 50), chunks=(1, 40, 50)
+        )
+        h5.attrs["format"] = "test"
+    with h5py.File(out, "r") as h5:
+        assert h5.attrs["format"] == "test"
+        np.testing.assert_array_equal(
+            h5["images"][2], np.arange(3 * 40 * 50, dtype=np.uint8).reshape(3, 40, 50)[2]
+        )
+    assert sorted(os.listdir(tmp_path)) == ["store.h5"]
 
 
 def test_cli_turns_an_unwritable_os_error_into_one_line(monkeypatch, capsys, tmp_path):

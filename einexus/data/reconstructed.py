@@ -17,7 +17,7 @@ import numpy as np
 
 from einexus.data.h5 import open_h5, read, require
 from einexus.errors import DataError
-from einexus.io import atomic_path
+from einexus.io import atomic_h5
 
 FORMAT = "einexus-reconstruction/1"
 
@@ -37,7 +37,7 @@ def write_reconstruction(
     if frames.dtype != np.uint8 or frames.ndim != 3 or len(frames) != len(t):
         got = f"{frames.dtype} {list(frames.shape)}"
         raise DataError(path, f"expected uint8 frames [N, H, W] for {len(t)} times, got {got}")
-    with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as h5:
+    with atomic_h5(Path(path)) as h5:
         h5.attrs.update(format=FORMAT, method=method, weights_source=weights_source, sequence=sequence)
         h5.attrs.update({f"quality_{k}": float(v) for k, v in (quality or {}).items()}, run_id=run_id)
         h5.create_dataset("images/data", data=frames, chunks=(1, *frames.shape[1:]), compression="gzip")

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-import h5py
 import numpy as np
 from tqdm import tqdm
 
@@ -16,7 +15,7 @@ from einexus.data.h5 import check_sorted, open_h5, read, require
 from einexus.data.sequence import SequenceWriter
 from einexus.errors import DataError
 from einexus.geometry import is_rotation
-from einexus.io import atomic_path
+from einexus.io import atomic_h5
 
 CHUNK = 1 << 20
 
@@ -137,7 +136,7 @@ def rectify_mvsec(
         T_w_rect = poses @ to_rect
 
         counts = {"events_in": 0, "events_kept": 0, "events_off_sensor": 0}
-        with atomic_path(out_path) as tmp, h5py.File(tmp, "w") as out:
+        with atomic_h5(out_path) as out:
             writer = SequenceWriter(
                 out,
                 K,

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import h5py
 import numpy as np
 from tqdm import tqdm
 
@@ -19,7 +18,7 @@ from einexus.data import ec
 from einexus.data.rectify import Crop
 from einexus.data.sequence import SequenceWriter
 from einexus.errors import DataError
-from einexus.io import atomic_path
+from einexus.io import atomic_h5
 
 
 def _frames(files: list[Path]) -> np.ndarray:
@@ -76,7 +75,7 @@ def rectify_ec(
 
     counts = {"events_in": 0, "events_kept": 0}
     attrs = {"dataset": "ec", "sequence": sequence, "source": source, **provenance}
-    with atomic_path(out_path) as tmp, h5py.File(tmp, "w") as out:
+    with atomic_h5(out_path) as out:
         writer = SequenceWriter(out, K, out_w, out_h, attrs)
         chunks = ec.read_event_chunks(folder / "events.txt", width, height, chunk_lines)
         for events in tqdm(chunks, desc=f"rectify {sequence}", unit="chunk", mininterval=10):

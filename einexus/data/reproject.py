@@ -14,7 +14,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import cv2
-import h5py
 import numpy as np
 from tqdm import tqdm
 
@@ -22,7 +21,7 @@ from einexus.data.rig import CAMERA_ATTR, rig_geometry
 from einexus.data.sequence import Sequence, SequenceWriter
 from einexus.errors import DataError
 from einexus.geometry import grid_pixels, project, transform, unproject
-from einexus.io import atomic_path
+from einexus.io import atomic_h5
 
 
 def reprojection_maps(
@@ -87,7 +86,7 @@ def write_reprojected(event_path: Path, rgb_path: Path, out: Path, provenance: d
         }
         events = event.events_between(-np.inf, np.inf)  # a synthetic recording's events fit in memory
         depth = np.stack([event.depth(i) for i in range(len(event.depth_t))])
-        with atomic_path(out) as tmp, h5py.File(tmp, "w") as f:
+        with atomic_h5(out) as f:
             writer = SequenceWriter(f, event.K, event.width, event.height, attrs)
             writer.append_events(events.x, events.y, events.t, events.p)
             writer.finish(frames, event.image_t, depth, event.depth_t, event.T_w_c, event.pose_t)

@@ -18,7 +18,7 @@ from einexus.data.render import Renderer, to_frame
 from einexus.data.scene import random_scene
 from einexus.data.simulator import EventBatch, SimulationStats, SimulatorParams, simulate_events
 from einexus.data.trajectory import random_flight
-from einexus.io import atomic_path
+from einexus.io import atomic_h5
 
 # Left DAVIS346 of MVSEC's indoor_flying calibration, the order of magnitude the synthetic camera copies.
 MVSEC_K = (226.38, 226.15, 173.65, 133.73)
@@ -148,11 +148,11 @@ def synthesize_sequence(spec: SequenceSpec, calib: mvsec.Calibration, data_path:
     rows[:, 1] = events.y
     rows[:, 2] = events.t + MVSEC_EPOCH
     rows[:, 3] = events.p
-    with atomic_path(data_path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_h5(data_path) as f:
         f.create_dataset(mvsec.EVENTS, data=rows, chunks=(min(max(len(rows), 1), 1 << 16), 4))
         f.create_dataset(mvsec.IMAGES, data=frames, chunks=(1, *frames.shape[1:]))
         f.create_dataset(mvsec.IMAGES_TS, data=frame_t + MVSEC_EPOCH)
-    with atomic_path(gt_path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_h5(gt_path) as f:
         f.create_dataset(mvsec.DEPTH, data=depth, chunks=(1, *depth.shape[1:]))
         f.create_dataset(mvsec.DEPTH_TS, data=frame_t + MVSEC_EPOCH)
         f.create_dataset(mvsec.POSE, data=rec.poses)

@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import h5py
 import numpy as np
 from tqdm import tqdm
 
@@ -27,7 +26,7 @@ from einexus.data.simulator import EventBatch
 from einexus.data.synthetic import MVSEC_K, SequenceSpec, render_recording
 from einexus.data.trajectory import Flight
 from einexus.geometry import invert_pose
-from einexus.io import atomic_path
+from einexus.io import atomic_h5
 
 DATASET = "evimo2"
 
@@ -93,7 +92,7 @@ def _write(
     events: EventBatch | None = None,
 ) -> None:
     """One camera's normalized sequence (depth at the frame times), written atomically."""
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_h5(path) as f:
         writer = SequenceWriter(f, camera.K, camera.width, camera.height, attrs)
         if events is not None:
             writer.append_events(events.x.astype(np.float32), events.y.astype(np.float32), events.t, events.p)

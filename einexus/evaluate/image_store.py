@@ -22,7 +22,7 @@ from tqdm import tqdm
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError
 from einexus.features import DetectionConfig, Features, image_features, student_event_features
-from einexus.io import atomic_path
+from einexus.io import atomic_h5
 from einexus.models.student_io import StudentInfo
 
 FORMAT = "einexus-image-features/1"
@@ -43,7 +43,7 @@ def _write_store(
     attrs: dict[str, str] | None = None,
 ) -> int:
     distinct = sorted({(s, int(i)) for s, i in items})
-    with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as h5:
+    with atomic_h5(Path(path)) as h5:
         h5.attrs["format"] = FORMAT
         h5.attrs["weights_source"] = weights_source
         for key, value in (attrs or {}).items():

@@ -28,7 +28,7 @@ from einexus.data.h5 import open_h5, read, require
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
 from einexus.features import Features, extract_features
-from einexus.io import atomic_path
+from einexus.io import atomic_h5
 from einexus.models.checkpoints import ImageExtractor
 from einexus.train.views import ViewParams, sample_view, warp_image
 
@@ -156,7 +156,7 @@ def build_teacher_cache(
         if len({(s.width, s.height) for s in sequences}) != 1:
             raise EinexusError("training sequences differ in size; distillation needs one sensor size")
         train, val = split_frames(sequences, params.max_dt_s, params.val_frames_per_sequence)
-        with atomic_path(out) as tmp, h5py.File(tmp, "w") as h5:
+        with atomic_h5(out) as h5:
             h5.attrs.update(
                 {
                     "format": CACHE_FORMAT,
