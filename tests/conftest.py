@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -77,12 +78,43 @@ def enable_firenet_download(work: Path) -> dict[str, str]:
     return {"EINEXUS_MIRROR": str(SHARED / "weights")}
 
 
-@pytest.fixture(scope="session")
-def smoke_run(tmp_path_factory) -> Path:
-    """Everything the default target builds, on the smoke preset, by the real DAG; the working directory."""
+def pytest_collection_modifyitems(config, items) -> None:
+    """Tests that read the smoke DAG run last, so that the others run while it builds (``_smoke_dag``)."""
+    items.sort(key=lambda item: "smoke_run" in getattr(item, "fixturenames", ()))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _smoke_dag(request, tmp_path_factory):
+    """The smoke DAG, started in the background before the first test when any collected test reads it.
+
+    Why: the DAG is most of the suite's time, and about a third of the rest (the SLURM, resume and fault
+    tests) waits on processes; running both at once shortens the suite. Yields ``(workdir, process)`` or
+    None; the process writes its output to ``snakemake.out`` / ``snakemake.err`` in the working directory.
+    """
+    if not any("smoke_run" in getattr(item, "fixturenames", ()) for item in request.session.items):
+        yield None
+        return
     work = smoke_workdir(tmp_path_factory.mktemp("smoke"))
-    proc = run_snakemake(work, extra_env=enable_firenet_download(work))
-    assert proc.returncode == 0, proc.stderr[-4000:]
+    cmd, env = snakemake_call(work, extra_env=enable_firenet_download(work))
+    with open(work / "snakemake.out", "w") as out, open(work / "snakemake.err", "w") as err:
+        # a process group of its own, so that an early end of the session stops its jobs too
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env, start_new_session=True)
+    yield work, proc
+    if proc.poll() is None:  # the session ended (a failure under -x, Ctrl-C) before a test waited for it
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+@pytest.fixture(scope="session")
+def smoke_run(_smoke_dag) -> Path:
+    """Everything the default target builds, on the smoke preset, by the real DAG; the working directory."""
+    work, proc = _smoke_dag
+    returncode = proc.wait(timeout=2400)  # 10-15 min on two busy cores; a hang still ends
+    assert returncode == 0, (work / "snakemake.err").read_text()[-4000:]
     return work
 
 

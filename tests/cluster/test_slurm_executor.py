@@ -2,7 +2,8 @@
 local run's outputs byte for byte, and its jobs log to an MLflow tracking server as on a real cluster.
 
 Needs root, Debian's slurmctld, slurmd, slurm-client and munge, and the ``cluster`` extra; skips otherwise.
-Alone:  .venv/bin/python -m pytest -m cluster tests/cluster -v --durations=0
+CI runs the short version (one job). The full version (the six jobs of the data stage) runs alone with
+    EINEXUS_SLURM_FULL=1 .venv/bin/python -m pytest -m cluster tests/cluster -v --durations=0
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import shutil
 import subprocess
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -28,15 +30,45 @@ from slurm_cluster import (
 
 pytestmark = pytest.mark.cluster
 
-TARGET = "data/benchmarks/mvsec_rpe.csv"
-OUTPUTS = (TARGET, "data/benchmarks/mvsec_train_pairs.csv")
-# The jobs behind TARGET on the smoke preset (one training and one test sequence of one scene), by rule.
-JOBS = {
-    "synthesize_mvsec_calibration": 1,
-    "synthesize_mvsec_sequence": 2,
-    "rectify_mvsec": 2,
-    "mvsec_benchmark": 1,
+CALIBRATION = "data/raw/mvsec/indoor_flying/indoor_flying_calib"
+
+
+@dataclass(frozen=True)
+class Case:
+    """A target of the smoke preset, the files compared byte for byte, and its jobs by rule."""
+
+    target: str
+    outputs: tuple[str, ...]
+    jobs: dict[str, int]
+
+
+CASES = {
+    # CI's short version: one job, the synthetic calibration of the smoke preset's one scene
+    "short": Case(
+        f"{CALIBRATION}/indoor_flying_left_x_map.txt",
+        tuple(
+            f"{CALIBRATION}/{name}"
+            for name in (
+                "camchain-imucam-indoor_flying.yaml",
+                "indoor_flying_left_x_map.txt",
+                "indoor_flying_left_y_map.txt",
+            )
+        ),
+        {"synthesize_mvsec_calibration": 1},
+    ),
+    # the whole data stage behind the benchmark pairs (one training and one test sequence of one scene)
+    "full": Case(
+        "data/benchmarks/mvsec_rpe.csv",
+        ("data/benchmarks/mvsec_rpe.csv", "data/benchmarks/mvsec_train_pairs.csv"),
+        {
+            "synthesize_mvsec_calibration": 1,
+            "synthesize_mvsec_sequence": 2,
+            "rectify_mvsec": 2,
+            "mvsec_benchmark": 1,
+        },
+    ),
 }
+FULL = os.environ.get("EINEXUS_SLURM_FULL") == "1"
 
 
 @pytest.fixture(scope="module")
@@ -90,18 +122,22 @@ def rule_of(comment: str) -> str:
     return comment.removeprefix("rule_").split("_wildcards_")[0]
 
 
-def test_smoke_target_through_slurm_equals_the_local_run(cluster, tracking_server, tmp_path):
+@pytest.mark.parametrize("case", ["short", "full"])
+def test_smoke_target_through_slurm_equals_the_local_run(case, cluster, tracking_server, tmp_path):
+    if case == "full" and not FULL:
+        pytest.skip("the full version runs with EINEXUS_SLURM_FULL=1 (module docstring)")
+    target, outputs, expected_jobs = CASES[case].target, CASES[case].outputs, CASES[case].jobs
     repo = snapshot(tmp_path / "repo")
     code = {"PYTHONPATH": str(repo)}  # the copy's einexus, ahead of the editable install
     local = workdir(repo, tmp_path / "local")
-    proc = run_snakemake(local, TARGET, snakefile=repo / "Snakefile", extra_env=code)
+    proc = run_snakemake(local, target, snakefile=repo / "Snakefile", extra_env=code)
     assert proc.returncode == 0, proc.stderr[-4000:]
 
     tracking_server.wait_ready()
     remote = workdir(repo, tmp_path / "slurm")
     proc = run_snakemake(
         remote,
-        TARGET,
+        target,
         snakefile=repo / "Snakefile",
         # the profile as a user runs it; the first status poll after 5 s instead of 40 s keeps the test short
         flags=(
@@ -117,13 +153,13 @@ def test_smoke_target_through_slurm_equals_the_local_run(cluster, tracking_serve
     jobs = cluster.jobs()
     assert len({name for name, _, _ in jobs}) == 1  # one Snakemake run submitted them all
     assert {state for _, _, state in jobs} == {"COMPLETED"}
-    assert collections.Counter(rule_of(comment) for _, comment, _ in jobs) == JOBS
-    for rel in OUTPUTS:
+    assert collections.Counter(rule_of(comment) for _, comment, _ in jobs) == expected_jobs
+    for rel in outputs:
         assert (remote / rel).read_bytes() == (local / rel).read_bytes(), rel
 
     import mlflow
 
     client = mlflow.MlflowClient(tracking_uri=tracking_server.uri)
     run_ids = [path.read_text().strip() for path in remote.rglob("*.run_id")]
-    assert len(run_ids) == sum(JOBS.values())
+    assert len(run_ids) == sum(expected_jobs.values())
     assert {client.get_run(run_id).info.status for run_id in run_ids} == {"FINISHED"}
