@@ -76,7 +76,9 @@ ec:
 # The supplement's depth-aware rig (its EVIMO2 experiment), on synthetic data: the synthetic MVSEC camera's
 # size and focal length (synthetic.camera) as an event camera, and a higher-resolution RGB camera rigidly
 # mounted beside it. LFD distils on RGB frames reprojected into the event camera with its depth; the
-# evaluation estimates the extrinsic relative pose (events ending at t against the RGB frame at t), by MNN.
+# evaluation estimates the extrinsic relative pose (events ending at t against the RGB frame at t), by MNN and,
+# for Ours, by a LightGlue trained (lightglue section) on the training recordings' events against their
+# original RGB frames.
 evimo2:
   train: [rig_train_00, rig_train_01]
   test: [rig_test_00]

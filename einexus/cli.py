@@ -406,6 +406,23 @@ def _cmd_rig_rpe(args: argparse.Namespace) -> None:
         args.run_id,
         student_file=args.student,
         reconstructions=args.reconstructions,
+        matcher_file=args.matcher_file,
+    )
+
+
+def _cmd_rig_lightglue(args: argparse.Namespace) -> None:
+    from einexus.steps.rig_lightglue import rig_lightglue_step
+
+    rig_lightglue_step(
+        _params(args.params),
+        args.init,
+        args.init_from,
+        args.extractor_file,
+        args.student,
+        args.event_sequences,
+        args.rgb_sequences,
+        args.out,
+        args.run_id,
     )
 
 
@@ -721,11 +738,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--extractor-file", type=Path, required=True)
     p.add_argument("--student", type=Path, default=None, help="the distilled student (method ours)")
     p.add_argument("--reconstructions", type=Path, nargs="+", default=None, help="one per test sequence")
+    p.add_argument("--matcher-file", type=Path, default=None, help="rig-lightglue output (method ours)")
     p.add_argument("--event-sequences", type=Path, nargs="+", required=True)
     p.add_argument("--rgb-sequences", type=Path, nargs="+", required=True)
     p.add_argument("--infer-dt-ms", type=int, required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--summary", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("rig-lightglue", _cmd_rig_lightglue, "train the rig's LightGlue: event camera vs RGB camera")
+    p.add_argument("--params", required=True)
+    p.add_argument("--init", required=True, choices=("scratch", "finetune"))
+    p.add_argument("--init-from", default=None, help="f.t.: a LightGlue file, or bundled:<file>")
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--student", type=Path, required=True, help="the rig's distilled student")
+    p.add_argument("--event-sequences", type=Path, nargs="+", required=True, help="rig training sequences")
+    p.add_argument("--rgb-sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--out", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
 
     p = add("figure-temporal", _cmd_figure_temporal, "trained vs. inference event window (Fig. 6)")

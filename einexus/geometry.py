@@ -90,13 +90,17 @@ def warp_with_depth(
     T_0to1: np.ndarray,
     pixels0: np.ndarray,
     occlusion_tol: float = 0.05,
+    K1: np.ndarray | None = None,
 ) -> Warp:
-    """Carry ``pixels0`` into view 1 with view 0's depth; visible: in bounds and consistent with depth1."""
+    """Carry ``pixels0`` into view 1 with view 0's depth; visible: in bounds and consistent with depth1.
+
+    ``K`` is view 0's intrinsics, ``K1`` view 1's (default ``K``: one camera at two times; another for two
+    cameras, as the depth-aware rig's event and RGB cameras)."""
     h, w = depth1.shape
     pts0 = unproject(depth0, K, pixels0)
     has_depth = np.isfinite(pts0[:, 2]) & (pts0[:, 2] > 0)
     pts1 = transform(T_0to1, pts0)
-    px1, z1 = project(pts1, K)
+    px1, z1 = project(pts1, K if K1 is None else K1)
     with np.errstate(invalid="ignore"):
         in_bounds = (
             has_depth

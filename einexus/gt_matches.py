@@ -56,8 +56,10 @@ def ground_truth_matches(
     T_0to1: np.ndarray,
     positive_px: float = 3.0,
     negative_px: float = 5.0,
+    K1: np.ndarray | None = None,
 ) -> GroundTruthMatches:
-    """Label every keypoint of both views (module docstring)."""
+    """Label every keypoint of both views (module docstring); ``K`` is view 0's intrinsics, ``K1`` view 1's
+    (default ``K``, one camera)."""
     if not 0 < positive_px <= negative_px:
         raise ValueError(f"need 0 < positive_px <= negative_px, got {positive_px} and {negative_px}")
     p0 = np.asarray(pixels0, dtype=np.float64).reshape(-1, 2)
@@ -65,8 +67,9 @@ def ground_truth_matches(
     n, m = len(p0), len(p1)
     matches0 = np.full(n, UNMATCHED, dtype=np.int64)
     matches1 = np.full(m, UNMATCHED, dtype=np.int64)
-    w01 = warp_with_depth(depth0, depth1, K, T_0to1, p0)
-    w10 = warp_with_depth(depth1, depth0, K, invert_pose(T_0to1), p1)
+    K1 = K if K1 is None else K1
+    w01 = warp_with_depth(depth0, depth1, K, T_0to1, p0, K1=K1)
+    w10 = warp_with_depth(depth1, depth0, K1, invert_pose(T_0to1), p1, K1=K)
     matches0[~w01.has_depth] = IGNORE
     matches1[~w10.has_depth] = IGNORE
     if n == 0 or m == 0:

@@ -56,6 +56,20 @@ def test_plane_seen_from_a_known_baseline():
     assert gt.matches0[0] == UNMATCHED and gt.matches1[0] == UNMATCHED
 
 
+def test_two_cameras_with_their_own_intrinsics():
+    # the depth-aware rig: a second camera of 1.5x the resolution, 0.1 m to the right, in front of a plane
+    # 2 m away; a point (x, y) of camera 0 lands at 1.5 * (x - 80 - 10, y - 60) + (120, 90) in camera 1
+    K1 = np.array([[300.0, 0.0, 120.0], [0.0, 300.0, 90.0], [0.0, 0.0, 1.0]])
+    T = make_pose(np.eye(3), np.array([-0.1, 0.0, 0.0]))
+    p0 = grid()
+    p1 = (p0 - [90.0, 60.0]) * 1.5 + [120.0, 90.0]
+    gt = ground_truth_matches(p0, p1, plane(), np.full((180, 240), 2.0), K, T, K1=K1)
+    np.testing.assert_array_equal(gt.matches0, np.arange(len(p0)))
+    np.testing.assert_array_equal(gt.matches1, np.arange(len(p0)))
+    # with camera 0's intrinsics for both, as for one camera, the same points do not match
+    assert len(ground_truth_matches(p0, p1, plane(), np.full((180, 240), 2.0), K, T).pairs) < len(p0) // 4
+
+
 def test_points_carried_out_of_view_are_unmatched():
     T = make_pose(np.eye(3), np.array([-0.2, 0.0, 0.0]))
     p0 = np.array([[10.0, 60.0], [100.0, 60.0]])  # the first lands at x = -10

@@ -70,7 +70,7 @@ def test_labels_follow_the_ground_truth_and_padding_is_ignored():
     pairs = build_pair_set(pd.DataFrame([row]), side0, side1, {"flat": FlatWorld()}, k=5, seed=0)
     assert pairs.gt0[0].tolist() == [0, 1, UNMATCHED, IGNORE, IGNORE]
     assert pairs.gt1[0].tolist() == [0, 1, UNMATCHED, IGNORE, IGNORE]
-    assert pairs.valid0[0].tolist() == [True] * 3 + [False] * 2 and pairs.size == (W, H)
+    assert pairs.valid0[0].tolist() == [True] * 3 + [False] * 2 and pairs.size0 == pairs.size1 == (W, H)
 
 
 def synthetic_pairs(num: int, k: int = 24, dim: int = 32, seed: int = 0) -> PairSet:
@@ -96,7 +96,7 @@ def synthetic_pairs(num: int, k: int = 24, dim: int = 32, seed: int = 0) -> Pair
         )
         for f, v in zip(fields, values, strict=True):
             fields[f].append(v)
-    return PairSet(**{f: np.stack(v) for f, v in fields.items()}, size=(W, H))
+    return PairSet(**{f: np.stack(v) for f, v in fields.items()}, size0=(W, H), size1=(W, H))
 
 
 class Interrupt(Exception):

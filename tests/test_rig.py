@@ -190,3 +190,40 @@ def test_a_bad_rig_config_value_is_one_line(key, value, named):
     with pytest.raises(ConfigError) as err:
         resolve(bad, SCHEMA)
     assert "\n" not in str(err.value) and f"'{named}'" in str(err.value), str(err.value)
+
+
+def test_rig_lightglue_pairs_match_each_event_pixel_to_where_the_extrinsics_put_it(rig):
+    """The rig's LightGlue training pairs: event-camera keypoints against RGB keypoints of another size and
+    intrinsics, labelled through both cameras' depth; the training batch keeps each side's size."""
+    from einexus.data.rig import rig_geometry
+    from einexus.steps.rig_lightglue import frame_depth
+    from einexus.train.lightglue import _tensors
+    from einexus.train.lightglue_data import IGNORE, View, labelled_pair, stack_pairs
+
+    with Sequence.open(rig["event"]) as event, Sequence.open(rig["rgb"]) as rgb:
+        g = rig_geometry(event, rgb)
+        depth0, depth1 = frame_depth(event, 5), frame_depth(rgb, 5)
+        px0 = grid_pixels(event.height, event.width, 3).astype(np.float64)
+        px1, z1 = project(transform(g.T_rgb_event, unproject(depth0, g.K_event, px0)), g.K_rgb)
+        inside = (
+            np.isfinite(z1) & (px1 >= 0).all(1) & (px1[:, 0] < rgb.width - 1) & (px1[:, 1] < rgb.height - 1)
+        )
+        n = int(inside.sum())
+        f0 = Features(
+            (px0[inside] + 0.5).astype(np.float32), np.ones(n, np.float32), np.eye(n, dtype=np.float32)
+        )
+        f1 = Features(
+            (np.floor(px1[inside]) + 0.5).astype(np.float32), np.ones(n, np.float32), f0.descriptors
+        )
+        rng = np.random.default_rng(0)
+        pair = labelled_pair(
+            View(f0, depth0, g.K_event), View(f1, depth1, g.K_rgb), g.T_rgb_event, n + 3, rng
+        )
+        sizes = (event.width, event.height), (rgb.width, rgb.height)
+    kpts0, _, valid0, gt0, _, _, valid1, _ = pair
+    assert valid0.sum() == valid1.sum() == n and (gt0[n:] == IGNORE).all()
+    positive = gt0[:n] >= 0
+    assert positive.mean() > 0.8 and (gt0[:n][positive] == np.flatnonzero(positive)).all()
+    batch = _tensors(stack_pairs([pair, pair], *sizes), np.arange(2))
+    assert batch["size0"].tolist() == [[40.0, 30.0]] * 2 and batch["size1"].tolist() == [[60.0, 45.0]] * 2
+    assert kpts0.shape == (n + 3, 2)

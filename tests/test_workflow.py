@@ -184,11 +184,18 @@ def test_ec_tables_come_from_ec_runs_at_ecs_window(smoke_run):
 def test_rig_table_comes_from_the_rigs_own_student_and_reconstructions(smoke_run):
     table = pd.read_csv(smoke_run / "results/table_evimo2.csv")
     # the smoke preset's rig baseline is E2VID+ (evimo2.baseline), which the supplement's table does not have
-    assert table["method"].tolist() == ["E2VID+", "Ours"] and set(table["matcher"]) == {"MNN"}
-    assert (table["num_pairs"] == 6).all() and table["rpe_auc@20_paper"].tolist()[1] == 21.03
+    assert table["method"].tolist() == ["E2VID+", "Ours", "Ours"]
+    # SuperPoint's rig LightGlue is fine-tuned from the Image-Image LightGlue trained on MVSEC (no official)
+    assert table["matcher"].tolist() == ["MNN", "MNN", "LG (f.t.)"]
+    assert (table["num_pairs"] == 6).all() and table["rpe_auc@20_paper"].tolist()[1:] == [21.03, 21.03]
     assert pd.isna(table["rpe_auc@20_paper"].iloc[0])
     assert "student: trained:einexus LFD" in table["weights"].iloc[1]
     assert "reconstruction: trained:einexus E2VID+" in table["weights"].iloc[0]
+    lightglue = table["weights"].iloc[2]
+    assert (
+        "matcher: trained:einexus LightGlue on the rig" in lightglue
+        and "init LG (f.s.) Image-Image" in lightglue
+    )
     student = "voxel_dt400_feats+score+desc"
     assert (smoke_run / f"models/lfd/evimo2/superpoint/{student}.pt").exists()
     summary = smoke_run / f"results/eval/evimo2/rpe/superpoint/ours-{student}_mnn.summary.csv"

@@ -125,12 +125,18 @@ def matches_from_assignment(log_assignment: Tensor, threshold: float = FILTER_TH
 
 
 class LightGlueMatcher:
-    """LightGlue as an evaluation matcher: ``match(f0, f1)`` on two ``Features`` of one image size."""
+    """LightGlue as an evaluation matcher: ``match(f0, f1)`` on the ``Features`` of two images of sizes
+    ``size0`` and ``size1`` (width, height; ``size1`` defaults to ``size0``, one camera)."""
 
-    def __init__(self, model: LightGlue, name: str, size: tuple[int, int]):
+    def __init__(
+        self, model: LightGlue, name: str, size0: tuple[int, int], size1: tuple[int, int] | None = None
+    ):
         self.model = model.eval()
         self.name = name
-        self._size = torch.tensor([list(size)], dtype=torch.float32)  # (width, height)
+        self._sizes = [
+            torch.tensor([list(size)], dtype=torch.float32)
+            for size in (size0, size0 if size1 is None else size1)
+        ]
 
     def match(self, f0, f1) -> np.ndarray:
         """``[K, 2]`` int64 indices of matched keypoints (none when either side is empty)."""
@@ -138,13 +144,13 @@ class LightGlueMatcher:
             return np.zeros((0, 2), np.int64)
         device = next(self.model.parameters()).device
 
-        def side(f) -> dict[str, torch.Tensor]:
+        def side(f, size: torch.Tensor) -> dict[str, torch.Tensor]:
             return {
                 "keypoints": torch.from_numpy(f.keypoints)[None].to(device),
                 "descriptors": torch.from_numpy(f.descriptors)[None].to(device),
-                "image_size": self._size.to(device),
+                "image_size": size.to(device),
             }
 
         with torch.inference_mode():
-            out = self.model({"image0": side(f0), "image1": side(f1)})
+            out = self.model({"image0": side(f0, self._sizes[0]), "image1": side(f1, self._sizes[1])})
         return out["matches"][0].cpu().numpy().astype(np.int64).reshape(-1, 2)

@@ -291,12 +291,14 @@ TABLES: dict[str, TableSpec] = {
             extra_metrics=("rpe_inlier",),
             identity=_rpe_identity,
             key_columns=("extractor", "method", "matcher"),
-            order=lambda s: (_extractor_rank(s), method_rank(s.method)),
+            order=lambda s: (_extractor_rank(s), method_rank(s.method), _rank(s.matcher, MATCHER_ORDER)),
             paper_key=lambda s: (_norm(s.method),),  # the paper's rows name only the method
             reference_key=lambda r: (_norm(r["method"]),),
             note=(
                 "Synthetic rig, not EVIMO2's recordings: the ground truth is the extrinsic pose between the "
-                "event camera and the RGB camera. MNN only (LightGlue on the rig is not reproduced). The "
+                "event camera and the RGB camera. Matchers: MNN, and for Ours also a LightGlue trained on "
+                "the rig (event windows against the RGB camera's original frames); the paper's rows name "
+                "only the method, so both Ours rows show its Ours row. The "
                 "paper's `avg_pose_error` is not reproduced: the RPE summary has no such column."
             ),
         ),

@@ -122,7 +122,9 @@ class JobModels:
         student_file: Path | None,
         matcher_file: Path | None = None,
         image_size: tuple[int, int] = (0, 0),
+        image_size1: tuple[int, int] | None = None,
     ) -> JobModels:
+        """``image_size``: (width, height) of both sides for LightGlue, or of side 0 with ``image_size1``."""
         if method not in TASK_METHODS[task]:
             raise EinexusError(
                 f"evaluate {task}: unknown method {method!r}; expected one of {', '.join(TASK_METHODS[task])}"
@@ -146,7 +148,8 @@ class JobModels:
                 )
         matcher, matcher_info = MatcherConfig.from_params(evaluation), None
         if matcher_file is not None:
-            matcher, matcher_info = _lightglue(matcher_file, task, method, name, teacher, info, image_size)
+            sizes = (image_size, image_size1)
+            matcher, matcher_info = _lightglue(matcher_file, task, method, name, teacher, info, sizes)
         return cls(name, teacher, student, info, matcher, matcher_info)
 
 
@@ -332,7 +335,7 @@ def _lightglue(
     extractor: str,
     teacher: Any,
     student: StudentInfo | None,
-    image_size: tuple[int, int],
+    sizes: tuple[tuple[int, int], tuple[int, int] | None],
 ) -> tuple[LightGlueMatcher, MatcherInfo]:
     """A trained LightGlue for this job, refused if it was trained on other features."""
     if task != "rpe" or method == TEACHER_ON_EVENTS:
@@ -343,7 +346,7 @@ def _lightglue(
     found = (info.extractor, info.method, info.teacher_source, info.student_source)
     if found != expected:
         raise DataError(path, f"trained on {found}, but this job evaluates {expected}")
-    return LightGlueMatcher(model, info.label, image_size), info
+    return LightGlueMatcher(model, info.label, *sizes), info
 
 
 def _finish(

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import contextlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ from einexus.models.student_io import load_student
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 from einexus.train.lightglue import LightGlueParams, Validation, train_lightglue
-from einexus.train.lightglue_data import build_pair_set, select_training_pairs
+from einexus.train.lightglue_data import PairSet, build_pair_set, select_training_pairs
 
 IMAGE_IMAGE, OURS = "Image-Image", "Ours"
 METHOD_SLUGS = {"image-image": IMAGE_IMAGE, "ours": OURS}
@@ -131,53 +132,19 @@ def lightglue_step(
     run_id: Path,
     on_validate: Validation | None = None,
 ) -> None:
-    """Train one LightGlue and save it with ``matcher_io.save_matcher`` (module docstring);
-    ``on_validate``: see ``train.lightglue.train_lightglue``."""
+    """Train one LightGlue on the MVSEC training pairs and save it with ``matcher_io.save_matcher`` (module
+    docstring); ``on_validate``: see ``train.lightglue.train_lightglue``."""
     if method not in METHOD_SLUGS.values():
         raise EinexusError(f"unknown LightGlue method {method!r}; expected one of {', '.join(METHOD_SLUGS)}")
-    if init not in INITS:
-        raise EinexusError(f"unknown LightGlue init {init!r}; expected one of {', '.join(INITS)}")
     if (method == OURS) != (events_file is not None and student_file is not None):
         raise EinexusError(
             f"the {method} LightGlue {'needs' if method == OURS else 'takes no'} event features and student"
         )
     name, teacher = load_image_extractor(extractor_file)
     detection = DetectionConfig.from_params(params["evaluation"])
-    student_source = ""
-    if student_file is not None:
-        _, info = load_student(student_file)
-        student_source = info.student_source
+    student_source = load_student(student_file)[1].student_source if student_file is not None else ""
+    spec = MatcherSpec(name, teacher.weights_source, teacher.descriptor_dim, method, init, student_source)
     lg, seed = params["lightglue"], params["seed"]
-    train_params = LightGlueParams(
-        steps=lg["steps"],
-        batch=lg["batch"],
-        lr=lg["lr"],
-        checkpoint_every=lg["checkpoint_every"],
-        val_every=lg["val_every"],
-    )
-    model, init_source = _initial_model(init, init_from, teacher.descriptor_dim, teacher.weights_source, seed)
-    matcher = MatcherInfo(
-        extractor=name,
-        method=method,
-        init=init,
-        init_source=init_source,
-        teacher_source=teacher.weights_source,
-        student_source=student_source,
-        input_dim=teacher.descriptor_dim,
-        matcher_source=f"trained:einexus LightGlue, {lg['steps']} steps, {lg['k']} kpts, seed {seed}",
-    )
-    run_params = {
-        "extractor": name,
-        "method": method,
-        "matcher": matcher.label,
-        "init_source": init_source,
-        "weights_source": teacher.weights_source,
-        "student_source": student_source or "none",
-        "threads": torch.get_num_threads(),
-        **params,
-    }
-    tags = {"rule": "lightglue", **provenance(params, seed)}
-    checkpoint = out.with_name(out.name + ".ckpt")
     with contextlib.ExitStack() as stack:
         seqs = open_sequences(stack, sequences)
         pairs = _selected_pairs(params, pairs_file, seqs)
@@ -186,17 +153,84 @@ def lightglue_step(
         if events_file is not None:
             side0 = stack.enter_context(ImageFeatureStore.open(events_file, student_source, detection)).get
         pair_set = build_pair_set(pairs, side0, images.get, seqs, lg["k"], seed)
-        num_val = lg["val_pairs"]
-        order = np.random.default_rng([seed, 6]).permutation(len(pair_set))
-        val, train = pair_set.subset(np.sort(order[:num_val])), pair_set.subset(np.sort(order[num_val:]))
-        with job_run("matcher", f"{name}/{out.stem}", run_params, tags, run_id) as run:
-            positives = float((train.gt0 >= 0).sum(1).mean())
-            run.log_steps(
-                [(0, {"train_pairs": len(train), "val_pairs": len(val), "positives_per_pair": positives})]
-            )
-            final = train_lightglue(
-                model, train, val, train_params, seed, checkpoint, run_params, run.log_steps, on_validate
-            )
-            run.log_metrics({f"final_{k}": v for k, v in final.items()}, lg["steps"])
-            save_matcher(model, matcher, out)
-            checkpoint.unlink(missing_ok=True)
+        train_matcher(params, spec, init_from, pair_set, out, run_id, "lightglue", on_validate)
+
+
+@dataclass(frozen=True)
+class MatcherSpec:
+    """What a LightGlue is trained to match: the extractor, its weights and descriptor size, the method,
+    the init and the student (``""`` for Image-Image)."""
+
+    extractor: str
+    teacher_source: str
+    input_dim: int
+    method: str
+    init: str
+    student_source: str = ""
+
+    def __post_init__(self) -> None:
+        if self.init not in INITS:
+            raise EinexusError(f"unknown LightGlue init {self.init!r}; expected one of {', '.join(INITS)}")
+
+
+def train_matcher(
+    params: dict,
+    spec: MatcherSpec,
+    init_from: str | None,
+    pair_set: PairSet,
+    out: Path,
+    run_id: Path,
+    rule: str,
+    on_validate: Validation | None = None,
+    source_note: str = "",
+) -> None:
+    """Train a LightGlue on ``pair_set`` (``lightglue.val_pairs`` of them held out, seeded) from its init,
+    in an MLflow run of the ``matcher`` experiment, and save it to ``out``; an interrupted job resumes from
+    ``<out>.ckpt``. ``source_note`` goes into the matcher's label (what it was trained on, if not MVSEC)."""
+    lg, seed = params["lightglue"], params["seed"]
+    train_params = LightGlueParams(
+        steps=lg["steps"],
+        batch=lg["batch"],
+        lr=lg["lr"],
+        checkpoint_every=lg["checkpoint_every"],
+        val_every=lg["val_every"],
+    )
+    model, init_source = _initial_model(spec.init, init_from, spec.input_dim, spec.teacher_source, seed)
+    matcher = MatcherInfo(
+        extractor=spec.extractor,
+        method=spec.method,
+        init=spec.init,
+        init_source=init_source,
+        teacher_source=spec.teacher_source,
+        student_source=spec.student_source,
+        input_dim=spec.input_dim,
+        matcher_source=(
+            f"trained:einexus LightGlue{source_note}, {lg['steps']} steps, {lg['k']} kpts, seed {seed}"
+        ),
+    )
+    run_params = {
+        "extractor": spec.extractor,
+        "method": spec.method,
+        "matcher": matcher.label,
+        "init_source": init_source,
+        "weights_source": spec.teacher_source,
+        "student_source": spec.student_source or "none",
+        "threads": torch.get_num_threads(),
+        **params,
+    }
+    tags = {"rule": rule, **provenance(params, seed)}
+    checkpoint = out.with_name(out.name + ".ckpt")
+    num_val = lg["val_pairs"]
+    order = np.random.default_rng([seed, 6]).permutation(len(pair_set))
+    val, train = pair_set.subset(np.sort(order[:num_val])), pair_set.subset(np.sort(order[num_val:]))
+    with job_run("matcher", f"{spec.extractor}/{out.stem}", run_params, tags, run_id) as run:
+        positives = float((train.gt0 >= 0).sum(1).mean())
+        run.log_steps(
+            [(0, {"train_pairs": len(train), "val_pairs": len(val), "positives_per_pair": positives})]
+        )
+        final = train_lightglue(
+            model, train, val, train_params, seed, checkpoint, run_params, run.log_steps, on_validate
+        )
+        run.log_metrics({f"final_{k}": v for k, v in final.items()}, lg["steps"])
+        save_matcher(model, matcher, out)
+        checkpoint.unlink(missing_ok=True)

@@ -4,8 +4,8 @@ sequences, reproject RGB into the event camera for distillation, and estimate th
 Methods of the pose evaluation: ``Ours`` (the student distilled on the reprojected sequences, on the event
 window ``[t - infer_dt, t)``) and a reconstruction baseline (``evimo2.baseline``, HyperE2VID as in the
 supplement: E_I on the network's frame at ``t``, reconstructed from the event camera's events). Side 1 is
-always E_I on the RGB frame at ``t``; the matcher is MNN. LightGlue on the rig is not part of this
-experiment here.
+always E_I on the RGB frame at ``t``. The matcher is MNN, or for Ours the LightGlue trained on the rig
+(``steps.rig_lightglue``).
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def _method_name(method: str) -> str:
     )
 
 
-def _open_rig(
+def open_rig(
     stack: contextlib.ExitStack, event_paths: list[Path], rgb_paths: list[Path]
 ) -> tuple[dict[str, Sequence], dict[str, Sequence], dict[str, RigGeometry]]:
     events, rgbs = open_sequences(stack, event_paths), open_sequences(stack, rgb_paths)
@@ -129,13 +129,14 @@ def rig_rpe_step(
     run_id: Path,
     student_file: Path | None = None,
     reconstructions: list[Path] | None = None,
+    matcher_file: Path | None = None,
 ) -> None:
     """Event camera vs RGB camera on ``evimo2.num_pairs`` evenly spaced test frames: per-pair CSV ``out`` and
     the one-row ``summary`` (task ``rpe``, dataset ``evimo2``).
 
     ``method``: ``ours`` (with ``student_file``) or a baseline's name (with its ``reconstructions``, one per
     test sequence). The frames are those whose ``infer_dt_ms`` window follows the first event, for every
-    method alike.
+    method alike. ``matcher_file``: a LightGlue trained on the rig (``steps.rig_lightglue``) instead of MNN.
     """
     display = _method_name(method)
     if (method == "ours") == bool(reconstructions):
@@ -145,18 +146,25 @@ def rig_rpe_step(
     if infer_dt_ms <= 0:
         raise EinexusError(f"rig rpe: infer_dt_ms must be positive, got {infer_dt_ms}")
     evaluation = params["evaluation"]
-    models = JobModels.load(evaluation, "rpe", display, Path(extractor_file), student_file)
     detection = DetectionConfig.from_params(evaluation)
-    teacher, info, dt_s = models.teacher, models.info, infer_dt_ms / 1000.0
-    meta = {
-        "dataset": DATASET,
-        "extractor": models.extractor,
-        "method": display,
-        "matcher": models.matcher.name,
-        "teacher_source": teacher.weights_source,
-    }
     with contextlib.ExitStack() as stack:
-        events, rgbs, geometry = _open_rig(stack, list(event_sequences), list(rgb_sequences))
+        events, rgbs, geometry = open_rig(stack, list(event_sequences), list(rgb_sequences))
+        sizes = [(seq.width, seq.height) for seq in (next(iter(events.values())), next(iter(rgbs.values())))]
+        models = JobModels.load(
+            evaluation, "rpe", display, Path(extractor_file), student_file, matcher_file, *sizes
+        )
+        teacher, info, dt_s = models.teacher, models.info, infer_dt_ms / 1000.0
+        meta = {
+            "dataset": DATASET,
+            "extractor": models.extractor,
+            "method": display,
+            "matcher": models.matcher.name,
+            "teacher_source": teacher.weights_source,
+            "matcher_source": "",
+        }
+        if models.matcher_info is not None:  # as the MVSEC evaluations describe a LightGlue
+            lg = models.matcher_info
+            meta["matcher_source"] = f"{lg.matcher_source}; init {lg.init_source}"
         recons = {}
         if reconstructions:
             recons, meta["student_source"] = _reconstructions(stack, list(reconstructions), events, method)
@@ -190,6 +198,8 @@ def rig_rpe_step(
             return image_features(teacher, rgbs[name].image(index), detection)
 
         run_name = f"{DATASET}_rpe_{models.extractor}_{method}"
+        if models.matcher_info is not None:
+            run_name += f"_lg-{models.matcher_info.init}"
         # the param names the evaluate experiment's other runs are compared by, then the descriptive columns
         run_params = {"task": "rpe", "infer_dt_ms": infer_dt_ms, "weights_source": teacher.weights_source}
         run_params |= {**meta, **params}

@@ -42,7 +42,10 @@ class LightGlueParams:
 
 def _tensors(pairs: PairSet, index: np.ndarray) -> dict[str, Tensor]:
     sub = pairs.subset(index)
-    size = torch.tensor([list(pairs.size)] * len(index), dtype=torch.float32)
+
+    def sizes(size: tuple[int, int]) -> Tensor:
+        return torch.tensor([list(size)] * len(index), dtype=torch.float32)
+
     return {
         "kpts0": torch.from_numpy(sub.kpts0),
         "kpts1": torch.from_numpy(sub.kpts1),
@@ -52,13 +55,14 @@ def _tensors(pairs: PairSet, index: np.ndarray) -> dict[str, Tensor]:
         "valid1": torch.from_numpy(sub.valid1),
         "gt0": torch.from_numpy(sub.gt0),
         "gt1": torch.from_numpy(sub.gt1),
-        "size": size,
+        "size0": sizes(pairs.size0),
+        "size1": sizes(pairs.size1),
     }
 
 
 def _forward(model: LightGlue, batch: dict[str, Tensor]):
     return layer_outputs(
-        model, batch["kpts0"], batch["kpts1"], batch["desc0"], batch["desc1"], batch["size"], batch["size"]
+        model, batch["kpts0"], batch["kpts1"], batch["desc0"], batch["desc1"], batch["size0"], batch["size1"]
     )
 
 

@@ -45,7 +45,8 @@ def select_training_pairs(pairs: pd.DataFrame, num_pairs: int, frame_stride: int
 @dataclass(frozen=True)
 class PairSet:
     """``P`` pairs as arrays: keypoints ``[P, k, 2]`` (pixel centres), descriptors ``[P, k, D]``,
-    validity ``[P, k]`` (False for padding), labels ``[P, k]`` (``gt_matches`` convention)."""
+    validity ``[P, k]`` (False for padding), labels ``[P, k]`` (``gt_matches`` convention); each side's
+    image size (width, height), the same for every pair."""
 
     kpts0: np.ndarray
     desc0: np.ndarray
@@ -55,14 +56,15 @@ class PairSet:
     desc1: np.ndarray
     valid1: np.ndarray
     gt1: np.ndarray
-    size: tuple[int, int]  # (width, height)
+    size0: tuple[int, int]
+    size1: tuple[int, int]
 
     def __len__(self) -> int:
         return len(self.kpts0)
 
     def subset(self, index: np.ndarray) -> PairSet:
         fields = ("kpts0", "desc0", "valid0", "gt0", "kpts1", "desc1", "valid1", "gt1")
-        return PairSet(**{f: getattr(self, f)[index] for f in fields}, size=self.size)
+        return PairSet(**{f: getattr(self, f)[index] for f in fields}, size0=self.size0, size1=self.size1)
 
 
 def pad_features(
@@ -82,6 +84,43 @@ def pad_features(
     return kpts, desc, valid
 
 
+@dataclass(frozen=True)
+class View:
+    """One side of a training pair: its features, depth map and intrinsics."""
+
+    features: Features
+    depth: np.ndarray
+    K: np.ndarray
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.depth.shape[1], self.depth.shape[0]
+
+
+def labelled_pair(view0: View, view1: View, T_0to1: np.ndarray, k: int, rng: np.random.Generator) -> tuple:
+    """One pair's ``PairSet`` fields: both sides padded to ``k`` and labelled by ground truth."""
+    k0, d0, v0 = pad_features(view0.features, k, *view0.size, rng)
+    k1, d1, v1 = pad_features(view1.features, k, *view1.size, rng)
+    gt = ground_truth_matches(
+        np.floor(k0[v0]), np.floor(k1[v1]), view0.depth, view1.depth, view0.K, T_0to1, K1=view1.K
+    )
+    g0 = np.full(k, IGNORE, np.int64)
+    g1 = np.full(k, IGNORE, np.int64)
+    g0[v0] = gt.matches0
+    g1[v1] = gt.matches1
+    return k0, d0, v0, g0, k1, d1, v1, g1
+
+
+def stack_pairs(pairs: list[tuple], size0: tuple[int, int], size1: tuple[int, int]) -> PairSet:
+    """A ``PairSet`` of ``labelled_pair`` results."""
+    if not pairs:
+        raise EinexusError("no LightGlue training pairs")
+    fields = ("kpts0", "desc0", "valid0", "gt0", "kpts1", "desc1", "valid1", "gt1")
+    return PairSet(
+        **{f: np.stack([p[i] for p in pairs]) for i, f in enumerate(fields)}, size0=size0, size1=size1
+    )
+
+
 def build_pair_set(
     pairs: pd.DataFrame,
     side0: Callable[[str, int], Features],
@@ -90,34 +129,18 @@ def build_pair_set(
     k: int,
     seed: int,
 ) -> PairSet:
-    """Features of both sides (``side*(sequence, image_index)``), padded and labelled, for every pair."""
+    """Features of both sides (``side*(sequence, image_index)``), padded and labelled, for every pair of
+    one camera's sequences."""
     rng = np.random.default_rng([seed, 5])
-    out: dict[str, list] = {
-        key: [] for key in ("kpts0", "desc0", "valid0", "gt0", "kpts1", "desc1", "valid1", "gt1")
-    }
-    size = None
+    labelled, size = [], (0, 0)
     for rec in pairs.to_dict("records"):
         seq = sequences[str(rec["sequence"])]
         size = (seq.width, seq.height)
-        f0 = side0(str(rec["sequence"]), int(rec["image0_index"]))
-        f1 = side1(str(rec["sequence"]), int(rec["image1_index"]))
-        k0, d0, v0 = pad_features(f0, k, seq.width, seq.height, rng)
-        k1, d1, v1 = pad_features(f1, k, seq.width, seq.height, rng)
-        T = pair_pose(rec)
-        gt = ground_truth_matches(
-            np.floor(k0[v0]),
-            np.floor(k1[v1]),
-            seq.depth(int(rec["view0"])),
-            seq.depth(int(rec["view1"])),
-            seq.K,
-            T,
+        view0 = View(
+            side0(str(rec["sequence"]), int(rec["image0_index"])), seq.depth(int(rec["view0"])), seq.K
         )
-        g0 = np.full(k, IGNORE, np.int64)
-        g1 = np.full(k, IGNORE, np.int64)
-        g0[v0] = gt.matches0
-        g1[v1] = gt.matches1
-        for key, value in zip(out, (k0, d0, v0, g0, k1, d1, v1, g1), strict=True):
-            out[key].append(value)
-    if size is None:
-        raise EinexusError("no LightGlue training pairs")
-    return PairSet(**{key: np.stack(values) for key, values in out.items()}, size=size)
+        view1 = View(
+            side1(str(rec["sequence"]), int(rec["image1_index"])), seq.depth(int(rec["view1"])), seq.K
+        )
+        labelled.append(labelled_pair(view0, view1, pair_pose(rec), k, rng))
+    return stack_pairs(labelled, size, size)

@@ -242,6 +242,11 @@ RIG_DT_MS = LFD["dt_ms"]  # Ours on the rig is the main student (MAIN_STUDENT), 
 RIG_BASELINE = RIG["baseline"]
 
 
+def rig_lightglue_init(extractor):
+    """The rig's LightGlue starts as the MVSEC Ours f.t. does (an image-image LightGlue) where it has one."""
+    return "finetune" if extractor in LG["finetune"] else "scratch"
+
+
 def rig_file(camera, sequence):
     """A rig sequence file: camera ``event``, ``rgb`` or ``reprojected`` (RGB in the event camera)."""
     return f"data/rectified/evimo2/{camera}/{sequence}.h5"

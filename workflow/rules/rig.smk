@@ -2,10 +2,12 @@
 # higher-resolution RGB camera with known extrinsics (einexus.data.synthetic_rig). The MVSEC rules are reused
 # with `use rule`: LFD on RGB frames reprojected into the event camera with its depth (lfd_teacher_cache,
 # lfd), and the HyperE2VID baseline reconstructs the event camera with the network the MVSEC rules train.
-# The evaluation estimates the extrinsic relative pose (event camera at t vs RGB frame at t), by MNN.
+# The evaluation estimates the extrinsic relative pose (event camera at t vs RGB frame at t), by MNN and, for
+# Ours, by a LightGlue trained on the rig (event windows against the RGB camera's original frames).
 
 wildcard_constraints:
     rig_sequence=r"[a-z][a-z0-9_]*",
+    init="scratch|finetune",
 
 
 rule synthesize_rig_sequence:
@@ -127,3 +129,52 @@ rule rig_rpe_baseline:
         " --extractor-file {input.model} --reconstructions {input.reconstructions:q}"
         " --event-sequences {input.events} --rgb-sequences {input.rgb} --infer-dt-ms {params.infer_dt_ms}"
         " --out {output.per_item:q} --summary {output.summary:q} --run-id {output.run_id:q} &> {log:q}"
+
+
+rule rig_lightglue:
+    input:
+        unpack(lambda w: lightglue_init_input(w.extractor, f"ours-{w.student}", w.init)),
+        model=image_extractor("{extractor}"),
+        student=student("{extractor}", "{student}", "evimo2"),
+        events=rig_files("event", RIG_TRAIN),
+        rgb=rig_files("rgb", RIG_TRAIN),
+    output:
+        matcher="models/lightglue/evimo2/{extractor}/ours-{student}_{init}.pt",
+        run_id="models/lightglue/evimo2/{extractor}/ours-{student}_{init}.pt.run_id",
+    params:
+        cfg=lambda w: params_json("lightglue", "evaluation"),
+        init_from=lambda w: lightglue_init_from(w.extractor, f"ours-{w.student}", w.init),
+    log:
+        "logs/evimo2/lightglue/{extractor}_ours-{student}_{init}.log",
+    benchmark:
+        "logs/bench/evimo2/lightglue_{extractor}_ours-{student}_{init}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} rig-lightglue --params {params.cfg:q} --init {wildcards.init}"
+        " {params.init_from} --extractor-file {input.model} --student {input.student:q}"
+        " --event-sequences {input.events} --rgb-sequences {input.rgb} --out {output.matcher:q}"
+        " --run-id {output.run_id:q} &> {log:q}"
+
+
+rule rig_rpe_lightglue:
+    input:
+        model=image_extractor("{extractor}"),
+        student=student("{extractor}", "{student}", "evimo2"),
+        matcher="models/lightglue/evimo2/{extractor}/ours-{student}_{init}.pt",
+        events=rig_files("event", RIG_TEST),
+        rgb=rig_files("rgb", RIG_TEST),
+    output:
+        **eval_outputs("rpe", "ours-{student}_lg-{init}", "evimo2"),
+    params:
+        cfg=lambda w: params_json_of("evaluation", "evimo2.num_pairs"),
+        infer_dt_ms=RIG_DT_MS,
+    log:
+        "logs/evimo2/evaluate/rpe_{extractor}_ours-{student}_lg-{init}.log",
+    benchmark:
+        "logs/bench/evimo2/rpe_{extractor}_ours-{student}_lg-{init}.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} rig-rpe --params {params.cfg:q} --method ours --extractor-file {input.model}"
+        " --student {input.student:q} --matcher-file {input.matcher:q} --event-sequences {input.events}"
+        " --rgb-sequences {input.rgb} --infer-dt-ms {params.infer_dt_ms} --out {output.per_item:q}"
+        " --summary {output.summary:q} --run-id {output.run_id:q} &> {log:q}"

@@ -36,7 +36,8 @@ TABLES = {
     ),
     "table_evimo2": (
         "evimo2",
-        [rpe_summary(e, m, dataset="evimo2") for e in RIG_EXTRACTORS for m in (f"ours-{MAIN_STUDENT}", RIG_BASELINE)],
+        [rpe_summary(e, m, dataset="evimo2") for e in RIG_EXTRACTORS for m in (f"ours-{MAIN_STUDENT}", RIG_BASELINE)]
+        + [rpe_summary(e, f"ours-{MAIN_STUDENT}", f"lg-{rig_lightglue_init(e)}", "evimo2") for e in RIG_EXTRACTORS],
     ),
 }
 # Rows the workflow cannot produce offline, shown with their reason (einexus.report.tables.NotRun).
