@@ -86,9 +86,7 @@ def main() -> int:
             samples.append(time.perf_counter() - start)
         times[name] = statistics.median(samples)
     base = times["dense upsampling (baseline)"]
-    print(
-        f"LFD step, SuperPoint student, batch {args.batch}, {args.crop}px crops, mask {args.mask_fraction}"
-    )
+    print(f"LFD step, SuperPoint student, batch {args.batch}, {args.crop}px crops, mask {args.mask_fraction}")
     for name, seconds in times.items():
         print(f"  {name:30s} {seconds * 1000:8.1f} ms   ratio {seconds / base:.3f}")
     print(f"  L_desc: masked {a:.6f}, dense {b:.6f}")
