@@ -42,6 +42,9 @@ def select_training_pairs(pairs: pd.DataFrame, num_pairs: int, frame_stride: int
     return eligible.iloc[pick].reset_index(drop=True)
 
 
+PAIR_ARRAYS = ("kpts0", "desc0", "valid0", "gt0", "kpts1", "desc1", "valid1", "gt1")  # PairSet's, in order
+
+
 @dataclass(frozen=True)
 class PairSet:
     """``P`` pairs as arrays: keypoints ``[P, k, 2]`` (pixel centres), descriptors ``[P, k, D]``,
@@ -63,8 +66,8 @@ class PairSet:
         return len(self.kpts0)
 
     def subset(self, index: np.ndarray) -> PairSet:
-        fields = ("kpts0", "desc0", "valid0", "gt0", "kpts1", "desc1", "valid1", "gt1")
-        return PairSet(**{f: getattr(self, f)[index] for f in fields}, size0=self.size0, size1=self.size1)
+        arrays = {f: getattr(self, f)[index] for f in PAIR_ARRAYS}
+        return PairSet(**arrays, size0=self.size0, size1=self.size1)
 
 
 def pad_features(
@@ -98,7 +101,7 @@ class View:
 
 
 def labelled_pair(view0: View, view1: View, T_0to1: np.ndarray, k: int, rng: np.random.Generator) -> tuple:
-    """One pair's ``PairSet`` fields: both sides padded to ``k`` and labelled by ground truth."""
+    """One pair's ``PAIR_ARRAYS``: both sides padded to ``k`` and labelled by ground truth."""
     k0, d0, v0 = pad_features(view0.features, k, *view0.size, rng)
     k1, d1, v1 = pad_features(view1.features, k, *view1.size, rng)
     gt = ground_truth_matches(
@@ -115,10 +118,8 @@ def stack_pairs(pairs: list[tuple], size0: tuple[int, int], size1: tuple[int, in
     """A ``PairSet`` of ``labelled_pair`` results."""
     if not pairs:
         raise EinexusError("no LightGlue training pairs")
-    fields = ("kpts0", "desc0", "valid0", "gt0", "kpts1", "desc1", "valid1", "gt1")
-    return PairSet(
-        **{f: np.stack([p[i] for p in pairs]) for i, f in enumerate(fields)}, size0=size0, size1=size1
-    )
+    arrays = {f: np.stack([p[i] for p in pairs]) for i, f in enumerate(PAIR_ARRAYS)}
+    return PairSet(**arrays, size0=size0, size1=size1)
 
 
 def build_pair_set(
