@@ -20,6 +20,7 @@ converts (``keypoints - 0.5``) for anything that uses a camera matrix.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -30,6 +31,10 @@ from einexus.events import event_count_image, event_mask, represent
 from einexus.models.keypoints import detect, sample_descriptors
 from einexus.models.matchers import dual_softmax_mnn, mutual_nearest_neighbours
 from einexus.models.scores import detection_scores
+
+if TYPE_CHECKING:  # the file's reader imports torch models; only its fields are read here
+    from einexus.data.sequence import Sequence
+    from einexus.models.student_io import StudentInfo
 
 __all__ = [
     "DetectionConfig",
@@ -268,6 +273,23 @@ def student_event_features(
         return Features.empty(int(model.descriptor_dim))
     out = student_event_outputs(model, events, representation, num_bins, t_range, height, width)
     return masked_features(model, out, events, cfg)
+
+
+def student_window_features(
+    model: nn.Module, info: StudentInfo, seq: Sequence, t_end: float, dt_s: float, cfg: DetectionConfig
+) -> tuple[Features, int]:
+    """The student's features on the events of ``[t_end - dt_s, t_end)`` of ``seq``, and their number.
+
+    The window is read as LFD training reads it (``train.lfd.EventInput``): half-open, the
+    representation's bins spanning ``(t_end - dt_s, t_end)``.
+    """
+    t1 = float(t_end)
+    t0 = t1 - dt_s
+    events = seq.events_between(t0, t1)
+    f = student_event_features(
+        model, events, info.representation, info.num_bins, (t0, t1), seq.height, seq.width, cfg
+    )
+    return f, len(events)
 
 
 def teacher_event_features(

@@ -377,7 +377,7 @@ def test_image_side_is_computed_once_per_frame_and_event_windows_once_per_job(se
         return wrapper
 
     monkeypatch.setattr(image_store, "image_features", counting("image", image_store.image_features))
-    monkeypatch.setattr(steps, "student_event_features", counting("events", steps.student_event_features))
+    monkeypatch.setattr(steps, "student_window_features", counting("events", steps.student_window_features))
     store = tmp_path / "images.h5"
     steps.image_features_step(
         params(num_frames=3), root / "superpoint.pt", setup["pairs"], setup["seqs"], store, tmp_path / "id"

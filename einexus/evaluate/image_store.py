@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError
-from einexus.features import DetectionConfig, Features, image_features, student_event_features
+from einexus.features import DetectionConfig, Features, image_features, student_window_features
 from einexus.io import atomic_h5
 from einexus.models.student_io import StudentInfo
 
@@ -101,19 +101,8 @@ def write_event_features(
 
     def features_of(s: str, i: int) -> Features:
         seq = sequences[s]
-        t1 = float(seq.image_t[i])
-        window = seq.events_between(t1 - dt_s, t1)
         with torch.inference_mode():
-            return student_event_features(
-                student,
-                window,
-                info.representation,
-                info.num_bins,
-                (t1 - dt_s, t1),
-                seq.height,
-                seq.width,
-                detection,
-            )
+            return student_window_features(student, info, seq, seq.image_t[i], dt_s, detection)[0]
 
     return _write_store(path, frames, features_of, detection, info.student_source, "event features")
 

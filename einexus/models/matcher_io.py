@@ -40,6 +40,11 @@ class MatcherInfo:
     def label(self) -> str:
         return INITS[self.init]
 
+    @property
+    def description(self) -> str:
+        """What trained it and what it started from, as the summaries' ``matcher_source`` column holds it."""
+        return f"{self.matcher_source}; init {self.init_source}"
+
 
 def save_matcher(model: LightGlue, info: MatcherInfo, path: str | Path) -> None:
     """Write the matcher file atomically (module docstring)."""

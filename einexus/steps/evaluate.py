@@ -45,7 +45,7 @@ from einexus.features import (
     DetectionConfig,
     Features,
     MatcherConfig,
-    student_event_features,
+    student_window_features,
     teacher_event_features,
 )
 from einexus.io import write_csv
@@ -243,25 +243,15 @@ class Evaluator:
         representation's bins spanning ``(t_end - infer_dt, t_end)``.
         """
         assert self.infer_dt_ms is not None
-        t1 = float(t_end)
-        t0 = t1 - self.infer_dt_ms / 1000.0
-        events = seq.events_between(t0, t1)
-        h, w = seq.height, seq.width
+        dt_s = self.infer_dt_ms / 1000.0
         if self.method == OURS:
             assert self.student is not None and self.info is not None
-            f = student_event_features(
-                self.student,
-                events,
-                self.info.representation,
-                self.info.num_bins,
-                (t0, t1),
-                h,
-                w,
-                self.detection,
-            )
-        else:
-            f = teacher_event_features(self.teacher, events, h, w, self.detection)
-        return f, len(events)
+            return student_window_features(self.student, self.info, seq, t_end, dt_s, self.detection)
+        t1 = float(t_end)
+        events = seq.events_between(t1 - dt_s, t1)
+        return teacher_event_features(self.teacher, events, seq.height, seq.width, self.detection), len(
+            events
+        )
 
     def describe(self, task: str, run_id: str | None = None) -> dict[str, str]:
         """The descriptive summary columns; empty where not applicable."""
@@ -286,9 +276,7 @@ class Evaluator:
         if self.reconstructed is not None:  # the event side's network: here the reconstruction's
             meta["student_source"] = self.reconstructed.reconstruction_source
         if self.matcher_info is not None:
-            meta["matcher_source"] = (
-                f"{self.matcher_info.matcher_source}; init {self.matcher_info.init_source}"
-            )
+            meta["matcher_source"] = self.matcher_info.description
         if info is not None:
             meta.update(
                 representation=info.representation,

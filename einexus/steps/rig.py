@@ -23,7 +23,7 @@ from einexus.data.synthetic_rig import DATASET, RigCameraSpec, synthesize_rig_se
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.rig import evaluate_rig_pairs
 from einexus.evaluate.summary import summarize, summary_metrics
-from einexus.features import DetectionConfig, Features, image_features, student_event_features
+from einexus.features import DetectionConfig, Features, image_features, student_window_features
 from einexus.io import write_csv
 from einexus.names import BASELINE_DISPLAY_NAMES
 from einexus.provenance import provenance
@@ -162,9 +162,8 @@ def rig_rpe_step(
             "teacher_source": teacher.weights_source,
             "matcher_source": "",
         }
-        if models.matcher_info is not None:  # as the MVSEC evaluations describe a LightGlue
-            lg = models.matcher_info
-            meta["matcher_source"] = f"{lg.matcher_source}; init {lg.init_source}"
+        if models.matcher_info is not None:
+            meta["matcher_source"] = models.matcher_info.description
         recons = {}
         if reconstructions:
             recons, meta["student_source"] = _reconstructions(stack, list(reconstructions), events, method)
@@ -186,13 +185,8 @@ def rig_rpe_step(
         def event_side(name: str, index: int) -> tuple[Features, int | None]:
             if info is None:
                 return image_features(teacher, recons[name].image(index), detection), None
-            seq, t1 = events[name], float(events[name].image_t[index])
-            window = seq.events_between(t1 - dt_s, t1)
-            f = student_event_features(
-                models.student, window, info.representation, info.num_bins, (t1 - dt_s, t1),
-                seq.height, seq.width, detection,
-            )  # fmt: skip
-            return f, len(window)
+            seq = events[name]
+            return student_window_features(models.student, info, seq, seq.image_t[index], dt_s, detection)
 
         def rgb_side(name: str, index: int) -> Features:
             return image_features(teacher, rgbs[name].image(index), detection)

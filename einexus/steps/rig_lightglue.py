@@ -19,10 +19,8 @@ import torch
 
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
-from einexus.features import DetectionConfig, image_features, student_event_features
-from einexus.models.registry import load_image_extractor
-from einexus.models.student_io import load_student
-from einexus.steps.evaluate import select_frames
+from einexus.features import DetectionConfig, image_features, student_window_features
+from einexus.steps.evaluate import JobModels, select_frames
 from einexus.steps.lightglue import OURS, MatcherSpec, train_matcher
 from einexus.steps.rig import open_rig
 from einexus.train.lightglue_data import View, labelled_pair, stack_pairs
@@ -50,11 +48,11 @@ def rig_lightglue_step(
     run_id: Path,
 ) -> None:
     """Train the rig's Ours LightGlue (module docstring) and save it with ``matcher_io.save_matcher``."""
-    name, teacher = load_image_extractor(extractor_file)
-    student, info = load_student(student_file)
-    if info.extractor != name or info.teacher_source != teacher.weights_source:
-        raise DataError(student_file, f"is not a student of {extractor_file} ({teacher.weights_source!r})")
-    spec = MatcherSpec(name, teacher.weights_source, teacher.descriptor_dim, OURS, init, info.student_source)
+    models = JobModels.load(params["evaluation"], "rpe", OURS, Path(extractor_file), Path(student_file))
+    teacher, student, info = models.teacher, models.student, models.info
+    spec = MatcherSpec(
+        models.extractor, teacher.weights_source, teacher.descriptor_dim, OURS, init, info.student_source
+    )
     detection = DetectionConfig.from_params(params["evaluation"])
     lg, seed, dt_s = params["lightglue"], params["seed"], info.dt_ms / 1000.0
     with contextlib.ExitStack() as stack:
@@ -70,12 +68,8 @@ def rig_lightglue_step(
         labelled = []
         for seq_name, i in frames:
             ev, rgb, g = events[seq_name], rgbs[seq_name], geometry[seq_name]
-            t1 = float(ev.image_t[i])
             with torch.inference_mode():
-                f0 = student_event_features(
-                    student, ev.events_between(t1 - dt_s, t1), info.representation, info.num_bins,
-                    (t1 - dt_s, t1), ev.height, ev.width, detection,
-                )  # fmt: skip
+                f0, _ = student_window_features(student, info, ev, ev.image_t[i], dt_s, detection)
                 f1 = image_features(teacher, rgb.image(i), detection)
             view0 = View(f0, frame_depth(ev, i), g.K_event)
             view1 = View(f1, frame_depth(rgb, i), g.K_rgb)
