@@ -357,7 +357,14 @@ presets:
       methods: [e2vid_plus, firenet]
       training: {steps: 3, batch: 1, crop: 32, sequence_length: 3, checkpoint_every: 2}
       figure_frames: 1
-  quick: {}
+  # The CPU default, sized so that `snakemake --cores 2 results/table_rpe.csv` fits the 120-min budget on two
+  # cores: half the base's test pairs and 512 keypoints (EC's k; LightGlue trains at 256), 4 s sequences (the
+  # reconstructions run over whole sequences) and 800 SuperPoint steps. Everything else is the base.
+  quick:
+    synthetic: {duration_s: 4.0}
+    benchmark: {mvsec: {num_pairs: 60}}
+    extractors: {training: {superpoint: {steps: 800}}}
+    evaluation: {k: 512}
   paper:
     mvsec:
       train: [indoor_flying1, indoor_flying2, indoor_flying3, outdoor_day2]
