@@ -264,7 +264,9 @@ def _planned_jobs(proc: subprocess.CompletedProcess) -> dict[str, int]:
     """Rule -> count from the job-stats table that a dry run prints."""
     counts = {}
     lines = proc.stdout.splitlines()
-    start = next(i for i, line in enumerate(lines) if line.startswith("Job stats"))
+    start = next((i for i, line in enumerate(lines) if line.startswith("Job stats")), None)
+    if start is None:  # nothing to be done
+        return counts
     for line in lines[start + 3 :]:
         parts = line.split()
         if len(parts) != 2 or not parts[1].isdigit() or parts[0] == "total":
@@ -285,6 +287,19 @@ def test_forcing_one_students_distillation_reruns_only_what_depends_on_it(smoke_
         "rpe_lightglue_ours": 1,
         "table": 1,
     }
+
+
+def test_another_baselines_weights_source_retrains_no_other_baseline(smoke_run, tmp_path):
+    """FireNet's download address is a key of the ``baselines`` section; E2VID+'s training and
+    reconstructions read other keys of it, so changing that address must not plan them again."""
+    override = tmp_path / "firenet_url.yaml"
+    override.write_text("baselines:\n  firenet:\n    url: http://127.0.0.1:9/FireNet/model.pth\n")
+    proc = run_snakemake(smoke_run, "results/table_rpe.csv", flags=("-n", "--configfile", str(override)))
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    planned = _planned_jobs(proc)
+    assert "train_reconstruction" not in planned, planned
+    firenet_reconstructions = 1 if "download_firenet" in planned else 0  # smoke: one test sequence
+    assert planned.get("reconstruct", 0) == firenet_reconstructions, planned
 
 
 def test_same_config_gives_byte_identical_pairs_and_tables_on_one_core(smoke_run, tmp_path):

@@ -22,7 +22,8 @@ rule train_reconstruction:
         model="models/reconstruction/{baseline}.pt",
         run_id="models/reconstruction/{baseline}.pt.run_id",
     params:
-        cfg=lambda w: params_json("baselines"),
+        # only what the training reads: choosing another baseline's weights must not retrain this one
+        cfg=lambda w: params_json_of("baselines.training", "baselines.num_bins"),
     wildcard_constraints:
         baseline="|".join(re.escape(b) for b in TRAINABLE_BASELINES),
     log:
@@ -43,7 +44,7 @@ rule reconstruct:
         frames=reconstructed("{baseline}", "{sequence}"),
         run_id=f"{reconstructed('{baseline}', '{sequence}')}.run_id",
     params:
-        cfg=lambda w: params_json("baselines"),
+        cfg=lambda w: params_json_of(),  # no config key: the network and its voxel bins come with the weights
     log:
         "logs/baselines/reconstruct_{baseline}_{sequence}.log",
     benchmark:
