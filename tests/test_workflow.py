@@ -303,6 +303,16 @@ def test_another_baselines_weights_source_retrains_no_other_baseline(smoke_run, 
     assert planned.get("reconstruct", 0) == firenet_reconstructions, planned
 
 
+def test_the_lightglue_figures_settings_retrain_no_matcher(smoke_run, tmp_path):
+    """The steps curve's and the matches figure's extractor are keys of the ``lightglue`` section that no
+    matcher's training reads, so pointing them at another extractor must leave the RPE table complete."""
+    override = tmp_path / "figures.yaml"
+    override.write_text("lightglue:\n  figure_extractor: superpoint\n  curve: {extractor: superpoint}\n")
+    proc = run_snakemake(smoke_run, "results/table_rpe.csv", flags=("-n", "--configfile", str(override)))
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert _planned_jobs(proc) == {}, proc.stdout[-4000:]
+
+
 def test_same_config_gives_byte_identical_pairs_and_tables_on_one_core(smoke_run, tmp_path):
     """A second working directory at --cores 1 against the smoke run's --cores 2: same pairs, same tables.
 

@@ -136,6 +136,19 @@ def rpe_summary(extractor, method, matcher_slug="mnn", dataset="mvsec"):
 
 
 LG = CFG["lightglue"]
+# The lightglue keys a matcher's training reads. Not `official` or `finetune` (the init comes in as
+# --init-from) nor the figures' `curve` and `figure_extractor`, so that changing those retrains nothing.
+LIGHTGLUE_TRAINING = [
+    "lightglue.k",
+    "lightglue.num_pairs",
+    "lightglue.val_pairs",
+    "lightglue.frame_stride",
+    "lightglue.steps",
+    "lightglue.batch",
+    "lightglue.lr",
+    "lightglue.checkpoint_every",
+    "lightglue.val_every",
+]
 
 
 def matcher(extractor, method, init):

@@ -11,7 +11,7 @@ rule lightglue_images:
         store="data/lightglue/mvsec/{extractor}/train_images.h5",
         run_id="data/lightglue/mvsec/{extractor}/train_images.h5.run_id",
     params:
-        cfg=lambda w: params_json("lightglue", "evaluation"),
+        cfg=lambda w: params_json_of(*LIGHTGLUE_TRAINING, "evaluation"),
     log:
         "logs/lightglue/images_{extractor}.log",
     benchmark:
@@ -32,7 +32,7 @@ rule lightglue_events:
         store="data/lightglue/mvsec/{extractor}/train_events_{student}.h5",
         run_id="data/lightglue/mvsec/{extractor}/train_events_{student}.h5.run_id",
     params:
-        cfg=lambda w: params_json("lightglue", "evaluation", "benchmark"),
+        cfg=lambda w: params_json_of(*LIGHTGLUE_TRAINING, "evaluation", "benchmark.mvsec.event_dt_s"),
     log:
         "logs/lightglue/events_{extractor}_{student}.log",
     benchmark:
@@ -55,7 +55,7 @@ rule lightglue_image_image:
         matcher=matcher("{extractor}", "image-image", "{init}"),
         run_id=f"{matcher('{extractor}', 'image-image', '{init}')}.run_id",
     params:
-        cfg=lambda w: params_json("lightglue", "evaluation"),
+        cfg=lambda w: params_json_of(*LIGHTGLUE_TRAINING, "evaluation"),
         init_from=lambda w: lightglue_init_from(w.extractor, "image-image", w.init),
     log:
         "logs/lightglue/{extractor}_image-image_{init}.log",
@@ -81,7 +81,7 @@ rule lightglue_ours:
         matcher=matcher("{extractor}", "ours-{student}", "{init}"),
         run_id=f"{matcher('{extractor}', 'ours-{student}', '{init}')}.run_id",
     params:
-        cfg=lambda w: params_json("lightglue", "evaluation"),
+        cfg=lambda w: params_json_of(*LIGHTGLUE_TRAINING, "evaluation"),
         init_from=lambda w: lightglue_init_from(w.extractor, f"ours-{w.student}", w.init),
     log:
         "logs/lightglue/{extractor}_ours-{student}_{init}.log",

@@ -142,7 +142,7 @@ rule rig_lightglue:
         matcher="models/lightglue/evimo2/{extractor}/ours-{student}_{init}.pt",
         run_id="models/lightglue/evimo2/{extractor}/ours-{student}_{init}.pt.run_id",
     params:
-        cfg=lambda w: params_json("lightglue", "evaluation"),
+        cfg=lambda w: params_json_of(*LIGHTGLUE_TRAINING, "evaluation"),
         init_from=lambda w: lightglue_init_from(w.extractor, f"ours-{w.student}", w.init),
     log:
         "logs/evimo2/lightglue/{extractor}_ours-{student}_{init}.log",
