@@ -205,7 +205,8 @@ def test_nms_topk_sweep_equals_the_evaluation_at_its_setting(setup):
 
 
 def test_lightglue_curve_ends_where_rpe_with_its_matcher_does(setup):
-    """Points at steps 0, 1, 2 and MNN; the last point is rpe_step's AUC@20 with the saved matcher."""
+    """Points at steps 0, 1, 2 and MNN; the last point is rpe_step's AUC@20 with the saved matcher, and its
+    validation precision and recall are the training's final ones."""
     root = setup["root"]
     features = root / "curve_images.h5"
     evaluate_steps.image_features_step(
@@ -229,6 +230,12 @@ def test_lightglue_curve_ends_where_rpe_with_its_matcher_does(setup):
     assert run.data.metrics["test_rpe_auc_at_20"] == pytest.approx(lg["rpe_auc@20"].iloc[-1])
     mnn = curve.loc[curve["matcher"] == "MNN", "rpe_auc@20"].iloc[0]
     assert run.data.metrics["test_rpe_auc_at_20_mnn"] == pytest.approx(mnn)
+    for column in ("val_precision", "val_recall"):
+        assert lg[column].between(0.0, 1.0).all()
+        assert curve.loc[curve["matcher"] == "MNN", column].isna().all()
+        assert lg[column].iloc[-1] == pytest.approx(run.data.metrics[f"final_{column}"])
+    logged = mlflow.MlflowClient().get_metric_history(run.info.run_id, "val_recall")
+    assert sorted(m.step for m in logged) == [0, 1, 2]
     summary = {k: root / f"curve_rpe.{k}" for k in ("csv", "summary", "id")}
     evaluate_steps.rpe_step(
         params(), "Ours", root / "superpoint.pt", features, root / "student.pt", setup["pairs"],

@@ -1,4 +1,5 @@
-"""RPE AUC@20 of a LightGlue against its training steps (``steps.lightglue_curve``), MNN beside it."""
+"""RPE AUC@20 of a LightGlue against its training steps (``steps.lightglue_curve``), MNN beside it, and
+its validation match precision and recall."""
 
 from __future__ import annotations
 
@@ -14,18 +15,24 @@ from einexus.io import atomic_path  # noqa: E402
 
 
 def plot_curve(df: pd.DataFrame, title: str, out_png: str | Path) -> None:
-    """LightGlue's AUC@20 against steps, with MNN on the same pairs as a horizontal line."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.4), layout="constrained")
+    """Left: LightGlue's test AUC@20 against steps, with MNN on the same pairs as a horizontal line.
+    Right: its match precision and recall on the validation pairs at the same steps."""
+    fig, (ax, ax_val) = plt.subplots(1, 2, figsize=(10.0, 4.2), layout="constrained")
     lg = df[df["matcher"] != "MNN"].sort_values("step")
     ax.plot(lg["step"], lg["rpe_auc@20"], "o-", label=str(lg["matcher"].iloc[0]))
     ax.axhline(
         float(df.loc[df["matcher"] == "MNN", "rpe_auc@20"].iloc[0]), color="grey", ls="--", label="MNN"
     )
-    ax.set_xlabel("LightGlue training steps")
-    ax.set_ylabel("RPE AUC@20 (%)")
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, alpha=0.3)
-    ax.legend()
+    ax.set_ylabel("test RPE AUC@20 (%)")
+    for column, marker in (("val_precision", "s-"), ("val_recall", "^-")):
+        ax_val.plot(lg["step"], lg[column], marker, label=column.removeprefix("val_"))
+    ax_val.set_ylim(0.0, 1.0)
+    ax_val.set_ylabel("validation matches")
+    for a in (ax, ax_val):
+        a.set_xlabel("LightGlue training steps")
+        a.grid(True, alpha=0.3)
+        a.legend()
+    fig.suptitle(title, fontsize=9)
     with atomic_path(out_png) as tmp:
         fig.savefig(tmp, format="png", dpi=120)
     plt.close(fig)

@@ -4,10 +4,11 @@ One job trains a LightGlue for the main student of ``lightglue.curve.extractor``
 ``curve.steps`` steps, as ``lightglue_step`` trains the table's matchers but validating every
 ``curve.every`` steps, and at step 0 and at each validation it evaluates the matcher by RPE on
 ``curve.num_pairs`` test pairs, evenly spaced. Both sides' features of those pairs are computed once. MNN
-on the same pairs is the reference line. The points measured so far are kept beside the checkpoint
-(``<matcher>.curve.json``), so a resumed job keeps what the interrupted one measured. The training's MLflow
-run (stage "matcher") logs each point as ``test_rpe_auc@20`` at its step, and MNN's as
-``test_rpe_auc@20_mnn``.
+on the same pairs is the reference line. Each point also holds that validation's match precision and
+recall on the held-out training pairs, so the figure shows whether the matcher still learns where the test
+AUC does not move. The points measured so far are kept beside the checkpoint (``<matcher>.curve.json``), so
+a resumed job keeps what the interrupted one measured. The training's MLflow run (stage "matcher") logs
+each point as ``test_rpe_auc@20`` at its step, and MNN's as ``test_rpe_auc@20_mnn``.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from einexus.report.figure_lightglue_steps import plot_curve
 from einexus.steps.evaluate import OURS, Evaluator, evenly, image_size_of, open_rpe
 from einexus.steps.lightglue import lightglue_step
 
-COLUMNS = ["step", "matcher", "rpe_auc@20", "num_pairs", "extractor", "student_source", "run_id"]
+VALIDATION = ("val_precision", "val_recall")
+COLUMNS = ["step", "matcher", "rpe_auc@20", *VALIDATION, "num_pairs", "extractor", "student_source", "run_id"]
 
 
 class CurvePairs:
@@ -53,11 +55,11 @@ class CurvePairs:
         return float(summarize(pd.DataFrame(rows), "rpe", {}, self.count_failures).iloc[0]["rpe_auc@20"])
 
 
-def _read_points(path: Path) -> dict[int, float]:
-    return {int(k): float(v) for k, v in json.loads(path.read_text()).items()} if path.is_file() else {}
+def _read_points(path: Path) -> dict[int, dict[str, float]]:
+    return {int(k): v for k, v in json.loads(path.read_text()).items()} if path.is_file() else {}
 
 
-def _write_points(points: dict[int, float], path: Path) -> None:
+def _write_points(points: dict[int, dict[str, float]], path: Path) -> None:
     with atomic_path(path) as tmp:
         Path(tmp).write_text(json.dumps({str(k): v for k, v in sorted(points.items())}))
 
@@ -99,16 +101,17 @@ def lightglue_curve_step(
         points = _read_points(points_file)
         mnn = test.auc(ev.matcher)
 
-        def on_validate(step: int, model) -> dict[str, float]:
-            points[step] = test.auc(LightGlueMatcher(model, INITS[init], size))
+        def on_validate(step: int, model, validation: dict[str, float]) -> dict[str, float]:
+            auc = test.auc(LightGlueMatcher(model, INITS[init], size))
+            points[step] = {"rpe_auc@20": auc, **{k: validation[k] for k in VALIDATION}}
             _write_points(points, points_file)
-            return {"test_rpe_auc@20": points[step], "test_rpe_auc@20_mnn": mnn}
+            return {"test_rpe_auc@20": auc, "test_rpe_auc@20_mnn": mnn}
 
         lightglue_step(
             training, OURS, init, init_from, extractor_file, images_file, events_file, student_file,
             train_pairs, train_sequences, out_matcher, run_id, on_validate,
         )  # fmt: skip
-        rows = [{"step": s, "matcher": INITS[init], "rpe_auc@20": v} for s, v in sorted(points.items())]
+        rows = [{"step": s, "matcher": INITS[init], **v} for s, v in sorted(points.items())]
         rows.append({"step": 0, "matcher": "MNN", "rpe_auc@20": mnn})
         df = pd.DataFrame(rows).assign(
             num_pairs=len(test.items),

@@ -26,7 +26,8 @@ from einexus.train.checkpointing import deterministic_algorithms, resume_or_star
 from einexus.train.lightglue_data import PairSet
 from einexus.train.lightglue_loss import lightglue_loss
 
-Validation = Callable[[int, LightGlue], dict[str, float]]  # (step, model) -> metrics, see train_lightglue
+# (step, model, that validation's precision and recall) -> more metrics to log, see train_lightglue
+Validation = Callable[[int, LightGlue, dict[str, float]], dict[str, float]]
 
 
 @dataclass(frozen=True)
@@ -91,11 +92,16 @@ def match_precision_recall(model: LightGlue, pairs: PairSet, batch: int = 8) -> 
     }
 
 
-def _validated(on_validate: Validation, step: int, model: LightGlue) -> dict[str, float]:
-    """``on_validate``'s metrics, with the model back in training mode afterwards."""
-    with torch.inference_mode():
-        metrics = on_validate(step, model)
-    model.train()
+def _validation(
+    model: LightGlue, val: PairSet, step: int, on_validate: Validation | None
+) -> dict[str, float]:
+    """Match precision and recall on ``val``, then ``on_validate``'s metrics, if given, with the model back
+    in training mode afterwards."""
+    metrics = match_precision_recall(model, val)
+    if on_validate is not None:
+        with torch.inference_mode():
+            metrics |= on_validate(step, model, dict(metrics))
+        model.train()
     return metrics
 
 
@@ -113,8 +119,9 @@ def train_lightglue(
 ) -> dict[str, float]:
     """Run (or resume) a training; ``log([(step, metrics), ...])`` gets losses and validations.
 
-    ``on_validate(step, model)``, if given, runs at step 0 (a fresh start) and with every validation; its
-    metrics are logged with the validation's (e.g. an evaluation curve against steps).
+    ``on_validate(step, model, precision_recall)``, if given, runs with every validation and gets its
+    precision and recall; a fresh start with it also validates at step 0. Its metrics are logged with the
+    validation's (e.g. an evaluation curve against steps).
     """
     if len(train) < params.batch:
         raise EinexusError(
@@ -127,7 +134,7 @@ def train_lightglue(
     last: dict[str, float] = {}
     pending: list[tuple[int, dict[str, float]]] = []
     if on_validate is not None and start == 0:
-        pending.append((0, _validated(on_validate, 0, model)))
+        pending.append((0, _validation(model, val, 0, on_validate)))
     progress = tqdm(
         range(start, params.steps),
         desc="LightGlue",
@@ -149,8 +156,7 @@ def train_lightglue(
         pending.append((step + 1, last))
         done = step + 1 == params.steps
         if (step + 1) % params.val_every == 0 or done:
-            extra = _validated(on_validate, step + 1, model) if on_validate is not None else {}
-            pending.append((step + 1, match_precision_recall(model, val) | extra))
+            pending.append((step + 1, _validation(model, val, step + 1, on_validate)))
         if (step + 1) % params.checkpoint_every == 0 or done:
             save_checkpoint(checkpoint, model, optimizer, None, config, epoch, step + 1, None, None)
             log(pending)  # what is logged is what a resumed run will not repeat
