@@ -313,6 +313,19 @@ def test_the_lightglue_figures_settings_retrain_no_matcher(smoke_run, tmp_path):
     assert _planned_jobs(proc) == {}, proc.stdout[-4000:]
 
 
+def test_another_lightglue_schedule_retrains_the_matchers_but_extracts_no_features(smoke_run, tmp_path):
+    """The training feature stores read only the keys that select the training pairs; the schedule (here
+    ``lightglue.lr``, which the smoke preset leaves at the base's) is a matcher's, so changing it replans
+    the matchers and not the stores."""
+    override = tmp_path / "schedule.yaml"
+    override.write_text("lightglue:\n  lr: 2.0e-4\n")
+    proc = run_snakemake(smoke_run, "results/table_rpe.csv", flags=("-n", "--configfile", str(override)))
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    planned = _planned_jobs(proc)
+    assert planned.get("lightglue_ours", 0) > 0 and planned.get("lightglue_image_image", 0) > 0, planned
+    assert "lightglue_images" not in planned and "lightglue_events" not in planned, planned
+
+
 def test_same_config_gives_byte_identical_pairs_and_tables_on_one_core(smoke_run, tmp_path):
     """A second working directory at --cores 1 against the smoke run's --cores 2: same pairs, same tables.
 

@@ -136,13 +136,14 @@ def rpe_summary(extractor, method, matcher_slug="mnn", dataset="mvsec"):
 
 
 LG = CFG["lightglue"]
+# The lightglue keys that select the training pairs: all that the training feature stores read, so that
+# a change to the training schedule re-extracts no features.
+LIGHTGLUE_PAIRS = ["lightglue.num_pairs", "lightglue.val_pairs", "lightglue.frame_stride"]
 # The lightglue keys a matcher's training reads. Not `official` or `finetune` (the init comes in as
 # --init-from) nor the figures' `curve` and `figure_extractor`, so that changing those retrains nothing.
 LIGHTGLUE_TRAINING = [
+    *LIGHTGLUE_PAIRS,
     "lightglue.k",
-    "lightglue.num_pairs",
-    "lightglue.val_pairs",
-    "lightglue.frame_stride",
     "lightglue.steps",
     "lightglue.batch",
     "lightglue.lr",

@@ -11,7 +11,7 @@ rule lightglue_images:
         store="data/lightglue/mvsec/{extractor}/train_images.h5",
         run_id="data/lightglue/mvsec/{extractor}/train_images.h5.run_id",
     params:
-        cfg=lambda w: params_json_of(*LIGHTGLUE_TRAINING, "evaluation"),
+        cfg=lambda w: params_json_of(*LIGHTGLUE_PAIRS, "evaluation"),
     log:
         "logs/lightglue/images_{extractor}.log",
     benchmark:
@@ -32,7 +32,7 @@ rule lightglue_events:
         store="data/lightglue/mvsec/{extractor}/train_events_{student}.h5",
         run_id="data/lightglue/mvsec/{extractor}/train_events_{student}.h5.run_id",
     params:
-        cfg=lambda w: params_json_of(*LIGHTGLUE_TRAINING, "evaluation", "benchmark.mvsec.event_dt_s"),
+        cfg=lambda w: params_json_of(*LIGHTGLUE_PAIRS, "evaluation", "benchmark.mvsec.event_dt_s"),
     log:
         "logs/lightglue/events_{extractor}_{student}.log",
     benchmark:
