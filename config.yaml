@@ -206,6 +206,12 @@ lfd:
   views: {pooled: 1200, full_resolution: 960}
   rotation_deg: 10
   flips: true
+  # Extractors whose teacher sees the whole rotated frame, with the crops cut from each such pass, so the
+  # targets are what the teacher outputs at evaluation. Alone, a crop changes them: median angle between
+  # descriptors on a crop and on the full frame, away from the crop's border, 58 deg for DISK at 48 px (its
+  # U-Net normalises over the whole image) and 49 deg for SuperPoint at 64 px. SiLK's are 0 deg (it is
+  # local), so its teacher keeps seeing the crops alone, which is cheaper.
+  frame_teacher: {superpoint: 4, disk: 4}
   val_frames_per_sequence: 2
   teacher_batch: 16
   epochs: 2

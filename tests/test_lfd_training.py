@@ -12,11 +12,12 @@ from tiny_sequences import write_tiny_sequence
 from einexus import tracking
 from einexus.errors import EinexusError
 from einexus.models.event_extractor import NO_DILATION, EventExtractor
-from einexus.models.registry import new_image_extractor, save_image_extractor
+from einexus.models.registry import load_image_extractor, new_image_extractor, save_image_extractor
 from einexus.models.student_io import load_student
 from einexus.steps.lfd import lfd_step, teacher_cache_step
 from einexus.train.lfd import EventInput, TrainParams, train_student, view_inputs
 from einexus.train.lfd_data import read_teacher_cache
+from einexus.train.views import warp_image
 
 torch.set_num_threads(1)
 
@@ -34,6 +35,7 @@ def lfd_params(epochs: int = 2) -> dict:
             "views": {"pooled": 24, "full_resolution": 12},
             "rotation_deg": 10,
             "flips": True,
+            "frame_teacher": {},
             "val_frames_per_sequence": 1,
             "teacher_batch": 8,
             "epochs": epochs,
@@ -85,6 +87,57 @@ def test_teacher_cache_holds_what_the_teacher_sees(setup) -> None:
     assert len(cache.val_features) == 2
     assert cache.view_t.max() <= cache.val_t.min() - 0.2 + 1e-9
     assert (root / "cache.run_id").read_text().strip()
+
+
+def _grey(image: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(image.astype(np.float32) / 255.0)[None, None]
+
+
+@pytest.mark.parametrize("extractor", ["disk", "superpoint"])
+def test_a_frame_teacher_sees_the_whole_rotated_frame(setup, tmp_path, extractor: str) -> None:
+    # a view's targets are the teacher's outputs on the whole rotated frame at the view's pixels (cells for
+    # SuperPoint's maps at 1/8), not its outputs on the crop alone
+    from einexus.data.sequence import Sequence
+
+    _, seqs, _ = setup
+    torch.manual_seed(0)
+    teacher = new_image_extractor(extractor)
+    teacher.weights_source = "random-init:test"
+    save_image_extractor(teacher, extractor, tmp_path / "teacher.pt")
+    params = lfd_params()
+    params["lfd"]["frame_teacher"] = {extractor: 5}
+    teacher_cache_step(params, tmp_path / "teacher.pt", seqs, tmp_path / "c.h5", tmp_path / "c.run_id")
+    cache = read_teacher_cache(tmp_path / "c.h5")
+    _, teacher = load_image_extractor(tmp_path / "teacher.pt")
+    crop, stride = cache.crop, teacher.stride
+    views = params["lfd"]["views"]["full_resolution" if stride == 1 else "pooled"]
+    assert cache.num_views == views and views % 5  # the last pass is cut short
+    assert len(set(cache.view_image_index[:5].tolist())) == 1
+    assert np.ptp(cache.affine[:5, :, :2], axis=0).max() < 1e-12  # one rotation per pass
+    opened = [Sequence.open(p) for p in seqs]
+    width, height = opened[0].width, opened[0].height
+    for k in (0, 4, views - 1):
+        A = cache.affine[k]
+        linear = A[:, :2]
+        cos, sin = abs(linear[0, 0]), abs(linear[0, 1])
+        size = np.ceil(np.array([width * cos + height * sin, width * sin + height * cos]) / stride) * stride
+        offset = size / 2.0 - linear @ np.array([width / 2.0, height / 2.0])
+        x, y = np.round(offset - A[:, 2]).astype(int)
+        image = opened[cache.view_sequence[k]].image(cache.view_image_index[k])
+        canvas = warp_image(image, np.hstack([linear, offset[:, None]]), (int(size[0]), int(size[1])))
+        with torch.inference_mode():
+            whole, alone = teacher(_grey(canvas)), teacher(_grey(canvas[y : y + crop, x : x + crop]))
+        at_view = {}
+        for key in cache.targets:
+            scale = canvas.shape[0] // whole[key].shape[-2]  # 1, or 8 for SuperPoint's cell maps
+            at_view[key] = whole[key][0, :, y // scale :, x // scale :][:, : crop // scale, : crop // scale]
+        for key, target in cache.targets.items():
+            assert np.allclose(target[k].astype(np.float32), at_view[key].numpy(), rtol=2e-3, atol=1e-4), key
+        descriptors = cache.targets["descriptors"][k].astype(np.float32)
+        from_frame = np.abs(descriptors - at_view["descriptors"].numpy()).max()
+        assert np.abs(descriptors - alone["descriptors"][0].numpy()).max() > 10 * from_frame
+    for seq in opened:
+        seq.close()
 
 
 def _train(setup, checkpoint: Path, epochs: int = 2, stop_after: int | None = None) -> EventExtractor:

@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 from einexus.errors import EinexusError
-from einexus.train.views import ViewParams, apply_to_points, sample_view, warp_image, warp_mask, warp_tensor
+from einexus.train.views import (
+    ViewParams,
+    apply_to_points,
+    sample_frame_views,
+    sample_view,
+    warp_image,
+    warp_mask,
+    warp_tensor,
+)
 
 W, H = 120, 90
 
@@ -72,3 +80,35 @@ def test_rotated_mask_never_invents_event_pixels() -> None:
     warped = warp_mask(mask, A, 48)
     assert warped.dtype == bool
     assert warped.sum() <= mask.sum()
+
+
+@pytest.mark.parametrize("stride", [1, 8])
+def test_frame_view_crops_are_the_canvas_pixels_inside_the_frame(stride: int) -> None:
+    # each crop is the rotated frame's canvas at a whole-pixel (stride-aligned) offset, with no padding
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 256, (H, W)).astype(np.uint8)
+    params = ViewParams(crop=32, rotation_deg=10, flips=True)
+    corners = np.array([[0, 0], [32, 0], [0, 32], [32, 32]], dtype=float)
+    for _ in range(20):
+        canvas, size, views, offsets = sample_frame_views(rng, W, H, params, 5, stride)
+        assert views.shape == (5, 2, 3) and (offsets % stride == 0).all()
+        assert size[0] % stride == 0 and size[1] % stride == 0
+        warped = warp_image(image, canvas, size)
+        assert warped.shape == (size[1], size[0])
+        for A, (x, y) in zip(views, offsets, strict=True):
+            # the same sampling points; OpenCV rounds them to 1/32 px and the result to an integer, so white
+            # noise may differ by 255 / 32 + 1 grey levels
+            diff = warped[y : y + 32, x : x + 32].astype(int) - warp_image(image, A, 32).astype(int)
+            assert np.abs(diff).max() <= 255 / 32 + 1 and np.abs(diff).mean() < 0.2
+            inverse = np.linalg.inv(np.vstack([A, [0, 0, 1]]))[:2]
+            frame_corners = apply_to_points(inverse, corners)
+            assert (frame_corners >= -1e-9).all()
+            assert (frame_corners[:, 0] <= W + 1e-9).all() and (frame_corners[:, 1] <= H + 1e-9).all()
+
+
+def test_frame_views_are_seeded_and_refuse_a_crop_that_cannot_fit() -> None:
+    params = ViewParams(crop=32, rotation_deg=10, flips=True)
+    a, b = (sample_frame_views(np.random.default_rng(4), W, H, params, 3, 1) for _ in range(2))
+    assert np.array_equal(a[2], b[2]) and np.array_equal(a[3], b[3])
+    with pytest.raises(EinexusError, match="does not fit"):
+        sample_frame_views(np.random.default_rng(0), W, H, ViewParams(72, 10, False), 2, 8)

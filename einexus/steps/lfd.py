@@ -43,6 +43,7 @@ def teacher_cache_step(
         k=ev["k"],
         border=ev["border"],
         nms_radius=ev["nms_radius"],
+        frame_crops=lfd["frame_teacher"].get(name),  # extractors not listed: the teacher sees crops
     )
     run_params = {"extractor": name, "weights_source": teacher.weights_source, **params}
     tags = {"rule": "lfd_teacher_cache", **provenance(params, params["seed"])}

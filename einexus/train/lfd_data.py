@@ -7,6 +7,12 @@ view, the frame it was cut from, its affine map (``train.views``), the image cro
 ``features``, ``scores`` and ``descriptors`` (float16), plus the teacher's keypoints and descriptors on the
 full validation frames.
 
+Where the targets depend on the whole image (``CacheParams.frame_crops``; DISK and SuperPoint in the
+default config), the teacher sees the whole rotated frame once per ``frame_crops`` views and each view's
+targets are cut from that output (``train.views.sample_frame_views``), as the teacher sees frames at
+evaluation. Otherwise it sees each crop alone: exact for a local teacher (SiLK), and for DISK about 50x
+cheaper than a frame at a 48 px crop.
+
 Frames: every image of a training sequence whose longest event window (``max_dt_s``) starts after the first
 event. The last ``val_frames_per_sequence`` of each sequence are held out for validation, after a gap of
 ``max_dt_s`` so that no training event window overlaps a validation one.
@@ -16,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,7 +37,7 @@ from einexus.errors import DataError, EinexusError
 from einexus.features import Features, extract_features
 from einexus.io import atomic_h5
 from einexus.models.checkpoints import ImageExtractor
-from einexus.train.views import ViewParams, sample_view, warp_image
+from einexus.train.views import ViewParams, sample_frame_views, sample_view, warp_image
 
 TEACHER_KEYS = ("features", "scores", "descriptors")
 CACHE_FORMAT = "einexus-lfd-teacher-cache"
@@ -53,6 +60,7 @@ class CacheParams:
     k: int
     border: int
     nms_radius: int
+    frame_crops: int | None = None  # crops per whole-frame teacher pass; None: the teacher sees each crop
 
 
 def split_frames(sequences: list[Sequence], max_dt_s: float, val_per_sequence: int) -> tuple[list, list]:
@@ -76,6 +84,48 @@ def _image_tensor(image: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(image, dtype=np.float32) / 255.0)[:, None]
 
 
+def _crop_batches(
+    teacher: ImageExtractor,
+    sequences: list[Sequence],
+    chosen: list[Frame],
+    affines: np.ndarray,
+    params: CacheParams,
+) -> Iterator[tuple[np.ndarray, dict[str, torch.Tensor]]]:
+    """``(image crops, teacher outputs)`` per batch of views, the teacher seeing each crop alone."""
+    crop = params.views.crop
+    for start in range(0, len(chosen), params.batch):
+        stop = min(start + params.batch, len(chosen))
+        crops = np.stack(
+            [
+                warp_image(sequences[f.sequence].image(f.image_index), affines[k], crop)
+                for k, f in zip(range(start, stop), chosen[start:stop], strict=True)
+            ]
+        )
+        with torch.inference_mode():
+            yield crops, teacher(_image_tensor(crops))
+
+
+def _frame_batches(
+    teacher: ImageExtractor, sequences: list[Sequence], canvases: list[tuple], params: CacheParams
+) -> Iterator[tuple[np.ndarray, dict[str, torch.Tensor]]]:
+    """``(image crops, teacher outputs)`` per canvas: the teacher sees the whole warped frame, then every
+    output map is cut at the canvas's crops (``train.views.sample_frame_views``)."""
+    crop = params.views.crop
+    for frame, canvas, size, offsets in canvases:
+        image = warp_image(sequences[frame.sequence].image(frame.image_index), canvas, size)
+        with torch.inference_mode():
+            out = teacher(_image_tensor(image[None]))
+        crops = np.stack([image[y : y + crop, x : x + crop] for x, y in offsets])
+        cut = {}
+        for key in TEACHER_KEYS:
+            scale = size[1] // out[key].shape[-2]  # 1, or the stride for maps at cell resolution
+            side = crop // scale
+            cut[key] = torch.cat(
+                [out[key][..., y // scale :, x // scale :][..., :side, :side] for x, y in offsets]
+            )
+        yield crops, cut
+
+
 def _write_views(
     h5: h5py.File,
     teacher: ImageExtractor,
@@ -85,36 +135,45 @@ def _write_views(
     rng: np.random.Generator,
 ) -> None:
     n, crop = params.num_views, params.views.crop
-    order = np.concatenate([rng.permutation(len(frames)) for _ in range(math.ceil(n / len(frames)))])[:n]
-    chosen = [frames[i] for i in order]
+    width, height = sequences[0].width, sequences[0].height
+    per_frame = params.frame_crops or 1
+    passes = math.ceil(n / per_frame)
+    order = np.concatenate([rng.permutation(len(frames)) for _ in range(math.ceil(passes / len(frames)))])
+    passed = [frames[i] for i in order[:passes]]
+    if params.frame_crops is None:
+        chosen = passed
+        affines = np.stack([sample_view(rng, width, height, params.views) for _ in chosen])
+        batches = _crop_batches(teacher, sequences, chosen, affines, params)
+    else:
+        canvases, views = [], []
+        for frame in passed:
+            canvas, size, crop_views, offsets = sample_frame_views(
+                rng, width, height, params.views, per_frame, teacher.stride
+            )
+            canvases.append((frame, canvas, size, offsets))
+            views.append(crop_views)
+        chosen = [frame for frame in passed for _ in range(per_frame)][:n]
+        affines = np.concatenate(views)[:n]
+        batches = _frame_batches(teacher, sequences, canvases, params)
     h5["views/sequence"] = np.array([f.sequence for f in chosen], dtype=np.int32)
     h5["views/image_index"] = np.array([f.image_index for f in chosen], dtype=np.int64)
     h5["views/t"] = np.array([f.t for f in chosen], dtype=np.float64)
-    affines = np.stack(
-        [sample_view(rng, sequences[0].width, sequences[0].height, params.views) for _ in chosen]
-    )
     h5["views/affine"] = affines
     images = h5.create_dataset("views/image", (n, crop, crop), dtype=np.uint8)
     outputs: dict[str, h5py.Dataset] = {}
-    progress = tqdm(range(0, n, params.batch), desc="teacher views", unit="batch")
-    for start in progress:
-        stop = min(start + params.batch, n)
-        crops = np.stack(
-            [
-                warp_image(sequences[f.sequence].image(f.image_index), affines[k], crop)
-                for k, f in zip(range(start, stop), chosen[start:stop], strict=True)
-            ]
-        )
-        images[start:stop] = crops
-        with torch.inference_mode():
-            out = teacher(_image_tensor(crops))
+    start = 0
+    total = passes if params.frame_crops else math.ceil(n / params.batch)
+    for crops, out in tqdm(batches, desc="teacher views", unit="batch", total=total):
+        stop = min(start + len(crops), n)
+        images[start:stop] = crops[: stop - start]
         for key in TEACHER_KEYS:
-            value = out[key].numpy().astype(np.float16)
+            value = out[key][: stop - start].numpy().astype(np.float16)
             if key not in outputs:
                 outputs[key] = h5.create_dataset(
                     f"teacher/{key}", (n, *value.shape[1:]), dtype=np.float16, chunks=(1, *value.shape[1:])
                 )
             outputs[key][start:stop] = value
+        start = stop
 
 
 def _write_val(

@@ -6,6 +6,13 @@ input always show the same scene, and the event tensor keeps the normalisation i
 (it is built on the full frame, then warped). The crop is placed so that its rotated corners stay inside the
 frame: no view contains padding.
 
+Frame views (``sample_frame_views``) are for teachers whose outputs depend on the whole image (DISK: its
+U-Net's InstanceNorm statistics and a receptive field wider than a crop). The whole frame is rotated and
+flipped onto a canvas, the teacher sees that canvas, and several crops are cut from it at whole-pixel
+offsets. Each crop's ``A`` is the canvas map shifted by its offset, so the crop is exactly the canvas's
+pixels there and the cached target is what the teacher outputs at those pixels given the full frame, as
+at evaluation.
+
 Pixel convention: pixel ``(c, r)`` covers ``[c, c + 1) x [r, r + 1)``, its centre is ``(c + 0.5, r + 0.5)``;
 OpenCV's ``warpAffine`` maps pixel indices, so ``A`` is built for indices and applied with
 ``WARP_INVERSE_MAP`` off (``dst(A p) = src(p)``).
@@ -34,27 +41,67 @@ def _rotation_extent(crop: int, angle: float) -> float:
     return 0.5 * crop * (abs(math.cos(angle)) + abs(math.sin(angle)))
 
 
-def sample_view(rng: np.random.Generator, width: int, height: int, params: ViewParams) -> np.ndarray:
-    """A random view ``A`` (2x3, float64) of a ``width x height`` frame; EinexusError if no crop fits."""
-    max_angle = math.radians(params.rotation_deg)
-    if 2 * _rotation_extent(params.crop, max_angle) > min(width, height):
+def _check_fits(width: int, height: int, params: ViewParams, margin: float = 0.0) -> None:
+    """EinexusError unless a crop rotated by the largest angle, plus ``margin`` px a side, fits the frame."""
+    if 2 * (_rotation_extent(params.crop, math.radians(params.rotation_deg)) + margin) > min(width, height):
         raise EinexusError(
             f"a {params.crop}px crop rotated by up to {params.rotation_deg} deg does not fit a "
             f"{width}x{height} frame; lower lfd.crop"
         )
+
+
+def _flip_rotation(angle: float, flip_x: bool, flip_y: bool) -> np.ndarray:
+    """The 2x2 linear part of a view: rotate by ``angle`` radians, then flip."""
+    c, s = math.cos(angle), math.sin(angle)
+    flip = np.diag([-1.0 if flip_x else 1.0, -1.0 if flip_y else 1.0])
+    return flip @ np.array([[c, -s], [s, c]])
+
+
+def sample_view(rng: np.random.Generator, width: int, height: int, params: ViewParams) -> np.ndarray:
+    """A random view ``A`` (2x3, float64) of a ``width x height`` frame; EinexusError if no crop fits."""
+    _check_fits(width, height, params)
+    max_angle = math.radians(params.rotation_deg)
     angle = rng.uniform(-max_angle, max_angle)
     half = _rotation_extent(params.crop, angle)
     cx = rng.uniform(half, width - half)
     cy = rng.uniform(half, height - half)
     flip_x, flip_y = (rng.random(2) < 0.5) if params.flips else (False, False)
-    c, s = math.cos(angle), math.sin(angle)
-    rotation = np.array([[c, -s], [s, c]])
-    flip = np.diag([-1.0 if flip_x else 1.0, -1.0 if flip_y else 1.0])
-    linear = flip @ rotation
+    linear = _flip_rotation(angle, flip_x, flip_y)
     centre_out = np.full(2, params.crop / 2.0)
     # the frame point (cx, cy) lands on the crop's centre; both in continuous pixel coordinates
     offset = centre_out - linear @ np.array([cx, cy])
     return np.hstack([linear, offset[:, None]])
+
+
+def sample_frame_views(
+    rng: np.random.Generator, width: int, height: int, params: ViewParams, count: int, stride: int
+) -> tuple[np.ndarray, tuple[int, int], np.ndarray, np.ndarray]:
+    """One rotated, flipped frame and ``count`` crops of it (module docstring).
+
+    Returns ``(canvas, (canvas_width, canvas_height), views, offsets)``: the canvas map (2x3) from frame to
+    canvas pixels, the canvas size (the rotated frame's bounding box, rounded up to a multiple of ``stride``
+    so that a strided teacher's maps divide it), the crops' maps (``count x 2 x 3``) and their top-left
+    canvas pixels (``count x 2``, ``x, y``, multiples of ``stride``).
+    """
+    # a crop's centre may move by up to stride / 2 px per axis when its offset is rounded: keep that margin
+    _check_fits(width, height, params, margin=stride)
+    max_angle = math.radians(params.rotation_deg)
+    angle = rng.uniform(-max_angle, max_angle)
+    flip_x, flip_y = (rng.random(2) < 0.5) if params.flips else (False, False)
+    linear = _flip_rotation(angle, flip_x, flip_y)
+    cos, sin = abs(math.cos(angle)), abs(math.sin(angle))
+    size = np.array([width * cos + height * sin, width * sin + height * cos])
+    size = (np.ceil(size / stride) * stride).astype(int)
+    offset = size / 2.0 - linear @ np.array([width / 2.0, height / 2.0])
+    canvas = np.hstack([linear, offset[:, None]])
+    half = _rotation_extent(params.crop, angle) + stride
+    centres = np.column_stack(
+        [rng.uniform(half, width - half, count), rng.uniform(half, height - half, count)]
+    )
+    corners = (centres @ linear.T + offset - params.crop / 2.0) / stride
+    offsets = (np.round(corners) * stride).astype(int)
+    views = np.stack([np.hstack([linear, (offset - xy)[:, None]]) for xy in offsets])
+    return canvas, (int(size[0]), int(size[1])), views, offsets
 
 
 def _index_affine(A: np.ndarray) -> np.ndarray:
@@ -63,10 +110,11 @@ def _index_affine(A: np.ndarray) -> np.ndarray:
     return np.hstack([linear, (offset + linear @ np.full(2, 0.5) - 0.5)[:, None]])
 
 
-def warp_image(image: np.ndarray, A: np.ndarray, crop: int) -> np.ndarray:
-    """The view of an ``(H, W)`` image (any dtype OpenCV warps), bilinear."""
+def warp_image(image: np.ndarray, A: np.ndarray, crop: int | tuple[int, int]) -> np.ndarray:
+    """The view of an ``(H, W)`` image (any OpenCV dtype), bilinear; ``crop``: a side or (width, height)."""
+    size = (crop, crop) if isinstance(crop, int) else crop
     return cv2.warpAffine(
-        image, _index_affine(A), (crop, crop), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101
+        image, _index_affine(A), size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101
     )
 
 

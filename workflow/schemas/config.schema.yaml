@@ -343,8 +343,8 @@ properties:
   lfd:
     type: object
     additionalProperties: false
-    required: [representation, num_bins, dt_ms, losses, crop, views, rotation_deg, flips, val_frames_per_sequence,
-               teacher_batch, epochs, batch, lr, weight_decay, checkpoint_every, student, ablations]
+    required: [representation, num_bins, dt_ms, losses, crop, views, rotation_deg, flips, frame_teacher,
+               val_frames_per_sequence, teacher_batch, epochs, batch, lr, weight_decay, checkpoint_every, student, ablations]
     properties:
       representation: {$ref: "#/definitions/representation"}
       num_bins: {type: integer, minimum: 1, maximum: 64}
@@ -361,6 +361,13 @@ properties:
       lr: {type: number, exclusiveMinimum: 0}
       weight_decay: {type: number, minimum: 0}
       checkpoint_every: {type: integer, minimum: 1}
+      frame_teacher:  # extractor -> crops cut from each whole-frame teacher pass; others: the teacher sees crops
+        type: object
+        additionalProperties: false
+        properties:
+          superpoint: {type: integer, minimum: 1}
+          silk: {type: integer, minimum: 1}
+          disk: {type: integer, minimum: 1}
       student:
         type: object
         additionalProperties: false
