@@ -19,16 +19,18 @@ from einexus.train.views import (
 W, H = 120, 90
 
 
+def _assert_inside_frame(A: np.ndarray, crop: int) -> None:
+    corners = np.array([[0, 0], [crop, 0], [0, crop], [crop, crop]], dtype=float)
+    frame_corners = apply_to_points(np.linalg.inv(np.vstack([A, [0, 0, 1]]))[:2], corners)
+    assert (frame_corners >= -1e-9).all()
+    assert (frame_corners[:, 0] <= W + 1e-9).all() and (frame_corners[:, 1] <= H + 1e-9).all()
+
+
 def test_rotated_crop_corners_stay_inside_the_frame() -> None:
     rng = np.random.default_rng(0)
     params = ViewParams(crop=48, rotation_deg=10, flips=True)
-    corners = np.array([[0, 0], [48, 0], [0, 48], [48, 48]], dtype=float)
     for _ in range(200):
-        A = sample_view(rng, W, H, params)
-        inverse = np.linalg.inv(np.vstack([A, [0, 0, 1]]))[:2]
-        frame_corners = apply_to_points(inverse, corners)
-        assert (frame_corners >= -1e-9).all()
-        assert (frame_corners[:, 0] <= W + 1e-9).all() and (frame_corners[:, 1] <= H + 1e-9).all()
+        _assert_inside_frame(sample_view(rng, W, H, params), 48)
 
 
 def test_views_are_seeded_and_use_rotations_and_flips() -> None:
@@ -88,7 +90,6 @@ def test_frame_view_crops_are_the_canvas_pixels_inside_the_frame(stride: int) ->
     rng = np.random.default_rng(3)
     image = rng.integers(0, 256, (H, W)).astype(np.uint8)
     params = ViewParams(crop=32, rotation_deg=10, flips=True)
-    corners = np.array([[0, 0], [32, 0], [0, 32], [32, 32]], dtype=float)
     for _ in range(20):
         canvas, size, views, offsets = sample_frame_views(rng, W, H, params, 5, stride)
         assert views.shape == (5, 2, 3) and (offsets % stride == 0).all()
@@ -100,10 +101,7 @@ def test_frame_view_crops_are_the_canvas_pixels_inside_the_frame(stride: int) ->
             # noise may differ by 255 / 32 + 1 grey levels
             diff = warped[y : y + 32, x : x + 32].astype(int) - warp_image(image, A, 32).astype(int)
             assert np.abs(diff).max() <= 255 / 32 + 1 and np.abs(diff).mean() < 0.2
-            inverse = np.linalg.inv(np.vstack([A, [0, 0, 1]]))[:2]
-            frame_corners = apply_to_points(inverse, corners)
-            assert (frame_corners >= -1e-9).all()
-            assert (frame_corners[:, 0] <= W + 1e-9).all() and (frame_corners[:, 1] <= H + 1e-9).all()
+            _assert_inside_frame(A, 32)
 
 
 def test_frame_views_are_seeded_and_refuse_a_crop_that_cannot_fit() -> None:
