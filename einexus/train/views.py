@@ -6,8 +6,8 @@ input always show the same scene, and the event tensor keeps the normalisation i
 (it is built on the full frame, then warped). The crop is placed so that its rotated corners stay inside the
 frame: no view contains padding.
 
-Frame views (``sample_frame_views``) are for teachers whose outputs depend on the whole image (DISK: its
-U-Net's InstanceNorm statistics and a receptive field wider than a crop). The whole frame is rotated and
+Frame views (``sample_frame_views``) are for teachers whose outputs depend on the whole image (DISK, whose
+U-Net normalises over the image, and SuperPoint: both see wider than a crop). The whole frame is rotated and
 flipped onto a canvas, the teacher sees that canvas, and several crops are cut from it at whole-pixel
 offsets. Each crop's ``A`` is the canvas map shifted by its offset, so the crop is exactly the canvas's
 pixels there and the cached target is what the teacher outputs at those pixels given the full frame, as
