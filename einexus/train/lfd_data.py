@@ -56,7 +56,7 @@ class CacheParams:
     num_views: int
     val_frames_per_sequence: int
     max_dt_s: float  # the longest training Δt: every frame must have that much event history
-    batch: int  # teacher forward batch
+    batch: int  # teacher forward batch of crops seen alone (a whole frame is one forward)
     k: int
     border: int
     nms_radius: int
