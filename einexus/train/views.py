@@ -44,8 +44,9 @@ def _rotation_extent(crop: int, angle: float) -> float:
 def _check_fits(width: int, height: int, params: ViewParams, margin: float = 0.0) -> None:
     """EinexusError unless a crop rotated by the largest angle, plus ``margin`` px a side, fits the frame."""
     if 2 * (_rotation_extent(params.crop, math.radians(params.rotation_deg)) + margin) > min(width, height):
+        plus = f" plus {margin:g} px a side" if margin else ""
         raise EinexusError(
-            f"a {params.crop}px crop rotated by up to {params.rotation_deg} deg does not fit a "
+            f"a {params.crop}px crop rotated by up to {params.rotation_deg} deg{plus} does not fit a "
             f"{width}x{height} frame; lower lfd.crop"
         )
 
