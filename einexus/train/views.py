@@ -84,7 +84,8 @@ def sample_frame_views(
     so that a strided teacher's maps divide it), the crops' maps (``count x 2 x 3``) and their top-left
     canvas pixels (``count x 2``, ``x, y``, multiples of ``stride``).
     """
-    # a crop's centre may move by up to stride / 2 px per axis when its offset is rounded: keep that margin
+    # rounding a crop's offset moves it by up to stride / 2 px per canvas axis, so by at most
+    # stride / 2 * (|cos| + |sin|) < stride px per frame axis: a margin of one stride keeps it inside
     _check_fits(width, height, params, margin=stride)
     max_angle = math.radians(params.rotation_deg)
     angle = rng.uniform(-max_angle, max_angle)
