@@ -313,7 +313,7 @@ presets:
       train: [poster_6dof]
       test: [shapes_rotation]
       k: 64
-      lfd_crop: {pooled: 24, full_resolution: 24}  # 64x48 frames: a rotated 32 px crop plus a stride does not fit
+      lfd_crop: {pooled: 24, full_resolution: 24}  # 64x48 frames: a rotated 24 px crop needs no padding
       synthetic: {camera: {width: 64, height: 48}, duration_s: 3.0, num_boxes: 6}
     synthetic:
       camera: {width: 96, height: 72}

@@ -1,4 +1,5 @@
-"""Training views for distillation: crops stay inside the frame, and image, tensor and mask warp alike."""
+"""Training views for distillation: crops stay inside the frame where they fit rotated, and image, tensor and
+mask warp alike."""
 
 from __future__ import annotations
 
@@ -19,9 +20,13 @@ from einexus.train.views import (
 W, H = 120, 90
 
 
-def _assert_inside_frame(A: np.ndarray, crop: int) -> None:
+def _frame_corners(A: np.ndarray, crop: int) -> np.ndarray:
     corners = np.array([[0, 0], [crop, 0], [0, crop], [crop, crop]], dtype=float)
-    frame_corners = apply_to_points(np.linalg.inv(np.vstack([A, [0, 0, 1]]))[:2], corners)
+    return apply_to_points(np.linalg.inv(np.vstack([A, [0, 0, 1]]))[:2], corners)
+
+
+def _assert_inside_frame(A: np.ndarray, crop: int) -> None:
+    frame_corners = _frame_corners(A, crop)
     assert (frame_corners >= -1e-9).all()
     assert (frame_corners[:, 0] <= W + 1e-9).all() and (frame_corners[:, 1] <= H + 1e-9).all()
 
@@ -45,9 +50,30 @@ def test_views_are_seeded_and_use_rotations_and_flips() -> None:
     assert max(abs(((a + 90) % 180) - 90) for a in angles) <= 10 + 1e-9
 
 
-def test_a_crop_too_large_to_rotate_is_refused() -> None:
+def test_a_crop_too_wide_to_rotate_is_centred_and_its_padding_has_no_events() -> None:
+    # 88 px rotated by up to 10 deg needs up to 102 px: too many for 90 rows, not for 120 columns
+    rng = np.random.default_rng(0)
+    params = ViewParams(crop=88, rotation_deg=10, flips=True)
+    centred = []
+    for _ in range(50):
+        A = sample_view(rng, W, H, params)
+        corners = _frame_corners(A, 88)
+        assert (corners[:, 0] >= -1e-9).all() and (corners[:, 0] <= W + 1e-9).all()
+        if np.ptp(corners[:, 1]) > H:  # this angle does not fit the rows: centred on them, padded
+            assert np.isclose(corners[:, 1].mean(), H / 2)
+            if np.ptp(corners[:, 1]) > H + 2:  # whole padding pixels, which have no events
+                assert warp_mask(np.ones((H, W), bool), A, 88).sum() < 88 * 88
+            centred.append(corners[:, 0].mean())
+        else:
+            _assert_inside_frame(A, 88)
+    assert len(centred) > 10 and np.ptp(centred) > 1.0  # still random along the columns
+
+
+def test_a_crop_larger_than_the_frame_is_refused() -> None:
+    with pytest.raises(EinexusError, match="a 91px crop does not fit a 120x90 frame"):
+        sample_view(np.random.default_rng(0), W, H, ViewParams(crop=91, rotation_deg=0, flips=False))
     with pytest.raises(EinexusError, match="does not fit"):
-        sample_view(np.random.default_rng(0), W, H, ViewParams(crop=88, rotation_deg=10, flips=False))
+        sample_frame_views(np.random.default_rng(0), W, H, ViewParams(91, 10, False), 2, 8)
 
 
 def _centroid(values: np.ndarray) -> np.ndarray:
@@ -104,9 +130,18 @@ def test_frame_view_crops_are_the_canvas_pixels_inside_the_frame(stride: int) ->
             _assert_inside_frame(A, 32)
 
 
-def test_frame_views_are_seeded_and_refuse_a_crop_that_cannot_fit() -> None:
+def test_frame_views_are_seeded() -> None:
     params = ViewParams(crop=32, rotation_deg=10, flips=True)
     a, b = (sample_frame_views(np.random.default_rng(4), W, H, params, 3, 1) for _ in range(2))
     assert np.array_equal(a[2], b[2]) and np.array_equal(a[3], b[3])
-    with pytest.raises(EinexusError, match="does not fit"):
-        sample_frame_views(np.random.default_rng(0), W, H, ViewParams(72, 10, False), 2, 8)
+
+
+@pytest.mark.parametrize("stride", [1, 8])
+def test_the_paper_crop_on_mvsec_frames_is_cut_inside_the_canvas(stride: int) -> None:
+    # 256 px rotated by up to 10 deg on 346x260: centred on the rows, and still whole on the canvas
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        canvas, size, views, offsets = sample_frame_views(rng, 346, 260, ViewParams(256, 10, True), 4, stride)
+        assert (offsets >= 0).all() and (offsets + 256 <= np.array(size)).all()
+        rows = np.array([_frame_corners(A, 256)[:, 1].mean() for A in views])
+        assert np.abs(rows - 130).max() <= stride

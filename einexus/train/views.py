@@ -4,7 +4,10 @@ A view is an affine map ``A`` (2x3) from frame pixels to crop pixels. The same `
 the frozen teacher then sees), the full-frame event tensor and the event mask, so teacher target and student
 input always show the same scene, and the event tensor keeps the normalisation it has at evaluation time
 (it is built on the full frame, then warped). The crop is placed so that its rotated corners stay inside the
-frame: no view contains padding.
+frame, so a view has no padding, except on an axis where the rotated crop is wider than the frame (the paper's
+256 px crops rotated by up to 10 deg on MVSEC's 260 rows). There the crop is centred and its corners outside
+the frame are padding: reflected in the image and the event tensor, and without events in the mask, so that
+the masked losses ignore them.
 
 Frame views (``sample_frame_views``) are for teachers whose outputs depend on the whole image (DISK, whose
 U-Net normalises over the image, and SuperPoint: both see wider than a crop). The whole frame is rotated and
@@ -41,14 +44,19 @@ def _rotation_extent(crop: int, angle: float) -> float:
     return 0.5 * crop * (abs(math.cos(angle)) + abs(math.sin(angle)))
 
 
-def _check_fits(width: int, height: int, params: ViewParams, margin: float = 0.0) -> None:
-    """EinexusError unless a crop rotated by the largest angle, plus ``margin`` px a side, fits the frame."""
-    if 2 * (_rotation_extent(params.crop, math.radians(params.rotation_deg)) + margin) > min(width, height):
-        plus = f" plus {margin:g} px a side" if margin else ""
-        raise EinexusError(
-            f"a {params.crop}px crop rotated by up to {params.rotation_deg} deg{plus} does not fit a "
-            f"{width}x{height} frame; lower lfd.crop"
-        )
+def _check_fits(width: int, height: int, crop: int) -> None:
+    """EinexusError unless the crop fits the frame unrotated: rotating may pad a view, not a larger crop."""
+    if crop > min(width, height):
+        raise EinexusError(f"a {crop}px crop does not fit a {width}x{height} frame; lower lfd.crop")
+
+
+def _centres(
+    rng: np.random.Generator, half: float, side: int, count: int | None = None
+) -> np.ndarray | float:
+    """Random centres on one frame axis, ``half`` px inside it; the axis's middle if it is narrower."""
+    if 2 * half > side:
+        return side / 2.0 if count is None else np.full(count, side / 2.0)
+    return rng.uniform(half, side - half, count)
 
 
 def _flip_rotation(angle: float, flip_x: bool, flip_y: bool) -> np.ndarray:
@@ -60,12 +68,12 @@ def _flip_rotation(angle: float, flip_x: bool, flip_y: bool) -> np.ndarray:
 
 def sample_view(rng: np.random.Generator, width: int, height: int, params: ViewParams) -> np.ndarray:
     """A random view ``A`` (2x3, float64) of a ``width x height`` frame; EinexusError if no crop fits."""
-    _check_fits(width, height, params)
+    _check_fits(width, height, params.crop)
     max_angle = math.radians(params.rotation_deg)
     angle = rng.uniform(-max_angle, max_angle)
     half = _rotation_extent(params.crop, angle)
-    cx = rng.uniform(half, width - half)
-    cy = rng.uniform(half, height - half)
+    cx = _centres(rng, half, width)
+    cy = _centres(rng, half, height)
     flip_x, flip_y = (rng.random(2) < 0.5) if params.flips else (False, False)
     linear = _flip_rotation(angle, flip_x, flip_y)
     centre_out = np.full(2, params.crop / 2.0)
@@ -84,9 +92,7 @@ def sample_frame_views(
     so that a strided teacher's maps divide it), the crops' maps (``count x 2 x 3``) and their top-left
     canvas pixels (``count x 2``, ``x, y``, multiples of ``stride``).
     """
-    # rounding a crop's offset moves it by up to stride / 2 px per canvas axis, so by at most
-    # stride / 2 * (|cos| + |sin|) < stride px per frame axis: a margin of one stride keeps it inside
-    _check_fits(width, height, params, margin=stride)
+    _check_fits(width, height, params.crop)
     max_angle = math.radians(params.rotation_deg)
     angle = rng.uniform(-max_angle, max_angle)
     flip_x, flip_y = (rng.random(2) < 0.5) if params.flips else (False, False)
@@ -96,10 +102,10 @@ def sample_frame_views(
     size = (np.ceil(size / stride) * stride).astype(int)
     offset = size / 2.0 - linear @ np.array([width / 2.0, height / 2.0])
     canvas = np.hstack([linear, offset[:, None]])
+    # rounding a crop's offset moves it by up to stride / 2 px per canvas axis, so by at most
+    # stride / 2 * (|cos| + |sin|) < stride px per frame axis: a margin of one stride keeps it inside
     half = _rotation_extent(params.crop, angle) + stride
-    centres = np.column_stack(
-        [rng.uniform(half, width - half, count), rng.uniform(half, height - half, count)]
-    )
+    centres = np.column_stack([_centres(rng, half, width, count), _centres(rng, half, height, count)])
     corners = (centres @ linear.T + offset - params.crop / 2.0) / stride
     offsets = (np.round(corners) * stride).astype(int)
     views = np.stack([np.hstack([linear, (offset - xy)[:, None]]) for xy in offsets])
