@@ -2,6 +2,8 @@
 # calls one `einexus` subcommand. The main target:  snakemake --cores 2 results/table_rpe.csv
 from snakemake.utils import min_version
 
+from einexus.worker import start_worker, stop_worker
+
 min_version("9.0")
 
 
@@ -26,6 +28,18 @@ onstart:
     # The MLflow store and its experiments are created here, once, in the main process: parallel jobs
     # would race in the schema migration of a fresh sqlite database.
     shell("mkdir -p logs && einexus mlflow-init --artifact-root {MLFLOW_ARTIFACTS} > logs/mlflow_init.log 2>&1")
+    # execution.worker: local jobs fork from one process that has imported torch and MLflow (einexus.worker);
+    # those that start before it is ready run on their own
+    if CFG["execution"]["worker"] and workflow.local_exec:
+        start_worker("logs/worker.log")
+
+
+onsuccess:
+    stop_worker()
+
+
+onerror:
+    stop_worker()
 
 
 rule all:

@@ -304,8 +304,16 @@ inference_time:
   # the extractor each event-to-video baseline is timed with (the paper's pairs; FireNet is not in it)
   baselines: {e2vid_plus: superpoint, hypere2vid: silk, firenet: superpoint}
 
+# How local jobs start. worker: one process imports torch, MLflow and OpenCV once and forks each job from
+# it (einexus.worker), which saves every job the 7-10 s of those imports. Jobs compute the same; their
+# `benchmark:` files still time them but no longer see their memory and CPU time, so the main run leaves
+# it off. On for the smoke preset, whose jobs are mostly that start-up. Cluster jobs never use it.
+execution:
+  worker: false
+
 presets:
   smoke:
+    execution: {worker: true}
     mvsec:
       train: [indoor_flying1]
       test: [indoor_flying4]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -771,8 +772,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _set_threads(n: int) -> None:
     """Hold a job to the cores Snakemake gave it, so parallel jobs do not oversubscribe the machine."""
-    import os
-
     os.environ["OMP_NUM_THREADS"] = str(n)
     import numba
     import torch
@@ -782,6 +781,20 @@ def _set_threads(n: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``einexus`` command: in the workflow's worker if one is running (``einexus.worker``), else here."""
+    from einexus.worker import ENV_VAR, forward
+
+    argv = sys.argv[1:] if argv is None else argv
+    path = os.environ.get(ENV_VAR)
+    if path:
+        status = forward(path, argv)
+        if status is not None:
+            return status
+    return run(argv)
+
+
+def run(argv: list[str]) -> int:
+    """Run one command in this process."""
     args = build_parser().parse_args(argv)
     if args.threads:
         _set_threads(args.threads)

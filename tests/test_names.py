@@ -28,8 +28,8 @@ def test_parsing_the_snakefile_imports_no_heavy_library():
     """Every snakemake call, dry runs included, parses the Snakefile: its imports must not load torch."""
     imports = [
         line
-        for rules in sorted((ROOT / "workflow/rules").glob("*.smk"))
-        for line in rules.read_text().splitlines()
+        for wiring in [ROOT / "Snakefile", *sorted((ROOT / "workflow/rules").glob("*.smk"))]
+        for line in wiring.read_text().splitlines()
         if re.match(r"(from einexus\S* import |import einexus)", line)
     ]
     assert imports, "no einexus import found in workflow/rules: has the wiring moved?"

@@ -3,7 +3,7 @@ description: einexus configuration, after the chosen preset has been merged in
 type: object
 additionalProperties: false
 required: [preset, seed, mlflow, mvsec, download, synthetic, benchmark, extractors, lfd, lightglue, evaluation,
-           baselines, inference_time, evimo2]
+           baselines, inference_time, evimo2, execution]
 definitions:
   extractor_weights:
     type: object
@@ -103,6 +103,12 @@ properties:
   preset: {type: string, enum: [smoke, quick, paper]}
   seed: {type: integer, minimum: 0}
   presets: {type: object}
+  execution:
+    type: object
+    additionalProperties: false
+    required: [worker]
+    properties:
+      worker: {type: boolean}
   mlflow:
     type: object
     additionalProperties: false

@@ -1,0 +1,296 @@
+"""A fork server for workflow jobs, so that each job does not import torch, MLflow and OpenCV again.
+
+Every Snakemake job is a fresh ``einexus`` process, and its imports take 7-10 s on two cores
+(``benchmarks/bench_job_overhead.py``): most of a small job's time, and most of the ``smoke`` preset's.
+With ``execution.worker: true`` the Snakefile starts one server per run (``start_worker``, in ``onstart``)
+that imports everything once. Each job's ``einexus`` then hands the server its command line, working
+directory, environment and standard streams over a Unix socket (``forward``). The server forks a child,
+which runs the command as a fresh process would (its own process group, threads, MLflow run and signal
+handlers) and exits. The job's process waits for the child's exit status and returns it, and passes on the
+signals Snakemake sends it. If the job's process is killed, the server kills the child.
+
+The server loads its libraries for one thread, as every rule asks (``threads: 1``); a job given more by
+``--set-threads`` gets them in torch and numba but not in numpy's BLAS.
+
+Where the socket is missing or refuses (a job on a cluster node, a server that stopped), ``einexus`` runs
+the command itself. Snakemake's ``benchmark:`` files then still time each job, but the memory and CPU time
+they record are the waiting process's, not the child's: profile memory with the worker off.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import importlib
+import json
+import os
+import pkgutil
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+ENV_VAR = "EINEXUS_WORKER"
+# what the step modules import, and what a job's first MLflow call imports (its sqlite store and migrations)
+PRELOAD = (
+    *("numpy", "torch", "mlflow", "cv2", "kornia", "h5py", "pandas", "numba", "matplotlib.pyplot"),
+    *("mlflow.store.tracking.sqlalchemy_store", "alembic.script", "alembic.migration"),
+)
+FORWARDED_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+_HEADER = struct.Struct("!I")
+_FOLDER_PREFIX = "einexus-worker-"  # start_worker's socket folder, which the server removes
+
+Runner = Callable[[list[str]], int]
+_server: subprocess.Popen | None = None  # the server start_worker started
+
+
+def _send(conn: socket.socket, message: dict, fds: list[int] | None = None) -> None:
+    data = json.dumps(message).encode()
+    payload = _HEADER.pack(len(data)) + data
+    if fds:
+        sent = socket.send_fds(conn, [payload], fds)
+        conn.sendall(payload[sent:])
+    else:
+        conn.sendall(payload)
+
+
+def _receive(conn: socket.socket, max_fds: int = 0) -> tuple[dict | None, list[int]]:
+    """One message and the descriptors sent with it; ``(None, [])`` if the peer closed first."""
+    buffer, fds = b"", []
+    while len(buffer) < _HEADER.size or len(buffer) < _HEADER.size + _HEADER.unpack(buffer[:4])[0]:
+        if max_fds and not fds:
+            chunk, fds, _, _ = socket.recv_fds(conn, 65536, max_fds)
+        else:
+            chunk = conn.recv(65536)
+        if not chunk:
+            for fd in fds:
+                os.close(fd)
+            return None, []
+        buffer += chunk
+    return json.loads(buffer[_HEADER.size :]), fds
+
+
+def forward(path: str, argv: list[str]) -> int | None:
+    """Run ``argv`` in the worker at ``path``: its exit status, or None if no worker answers there."""
+    conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        for fd in (0, 1, 2):  # a job started with a closed standard stream runs here
+            os.fstat(fd)
+        conn.connect(path)
+    except OSError:
+        conn.close()
+        return None
+    with conn:
+        request = {"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ)}
+        _send(conn, request, [0, 1, 2])
+        started, _ = _receive(conn)
+        if started is None:
+            return None  # the worker is stopping: nothing ran
+        pid = started["pid"]
+
+        def pass_on(signum: int, frame: object) -> None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(pid, signum)
+
+        for signum in FORWARDED_SIGNALS:
+            signal.signal(signum, pass_on)
+        finished, _ = _receive(conn)
+    if finished is None:
+        print(f"einexus: the worker at {path} stopped before job {pid} ended", file=sys.stderr)
+        return 1
+    return finished["status"]
+
+
+def _exit_status(wait_status: int) -> int:
+    """The status a shell reports for a child: its exit code, or 128 + the signal that killed it."""
+    if os.WIFSIGNALED(wait_status):
+        return 128 + os.WTERMSIG(wait_status)
+    return os.waitstatus_to_exitcode(wait_status)
+
+
+def _run_child(request: dict, fds: list[int], run: Runner) -> None:
+    """In the forked child: become the job (streams, directory, environment, signals), run it, exit."""
+    status = 1
+    try:
+        os.setsid()
+        # the job's streams take descriptors 0-2, under the same sys.std* objects: handlers that imports
+        # bound to sys.stderr (MLflow's logging) then write to the job's log as well
+        for target, fd in enumerate(fds):
+            os.dup2(fd, target)
+            os.close(fd)
+        for signum in FORWARDED_SIGNALS:
+            signal.signal(signum, signal.default_int_handler if signum == signal.SIGINT else signal.SIG_DFL)
+        os.chdir(request["cwd"])
+        os.environ.clear()
+        os.environ.update(request["env"])
+        sys.argv = ["einexus", *request["argv"]]
+        status = run(request["argv"])
+    except SystemExit as stop:  # as the interpreter ends on it: an int is the status, else printed, 1
+        status = stop.code if isinstance(stop.code, int) else 0 if stop.code is None else 1
+        if status == 1 and not isinstance(stop.code, int):
+            print(stop.code, file=sys.stderr)
+    except BaseException:
+        traceback.print_exc()
+    finally:
+        # what interpreter exit does; os._exit keeps the child out of the server's own clean-up
+        with contextlib.suppress(BaseException):
+            atexit._run_exitfuncs()
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(status)
+
+
+def preload() -> None:
+    """Import what jobs import, so that each forked child starts with it (imports only: no threads yet)."""
+    for name in PRELOAD:
+        importlib.import_module(name)
+    import einexus.cli
+    import einexus.steps
+
+    for module in pkgutil.iter_modules(einexus.steps.__path__):
+        importlib.import_module(f"einexus.steps.{module.name}")
+    einexus.cli.build_parser()
+
+
+def serve(path: str, owner: int, run: Runner | None = None) -> None:
+    """Serve jobs on the socket ``path`` until process ``owner`` (the Snakemake run) is gone, or SIGTERM."""
+    if run is None:
+        from einexus.cli import run as run_cli
+
+        preload()
+        run = run_cli
+    stopping = False
+
+    def stop(signum: int, frame: object) -> None:
+        nonlocal stopping
+        stopping = True
+
+    signal.signal(signal.SIGTERM, stop)
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    listener.bind(path)
+    listener.listen(64)
+    jobs: dict[int, socket.socket] = {}
+    orphans: set[int] = set()  # jobs whose process was killed: their child is killed and not yet reaped
+    try:
+        while not stopping and os.getppid() == owner:
+            waiting = [conn for pid, conn in jobs.items() if pid not in orphans]
+            readable, _, _ = select.select([listener, *waiting], [], [], 0.2)
+            for conn in readable:
+                if conn is listener:
+                    _start_job(listener, jobs, run)
+                else:  # a job's process closed its end before the job ended: it was killed, so is the job
+                    pid = next(p for p, c in jobs.items() if c is conn)
+                    orphans.add(pid)
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(pid, signal.SIGKILL)
+            _reap(jobs)
+            orphans &= jobs.keys()
+    finally:
+        listener.close()
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+        if os.path.basename(os.path.dirname(path)).startswith(_FOLDER_PREFIX):
+            with contextlib.suppress(OSError):
+                os.rmdir(os.path.dirname(path))
+        for pid in jobs:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(pid, signal.SIGTERM)
+
+
+def _start_job(listener: socket.socket, jobs: dict[int, socket.socket], run: Runner) -> None:
+    conn, _ = listener.accept()
+    conn.settimeout(10.0)
+    try:
+        request, fds = _receive(conn, max_fds=3)
+    except (OSError, ValueError):
+        conn.close()
+        return
+    if request is None or len(fds) != 3:
+        for fd in fds:
+            os.close(fd)
+        conn.close()
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:
+        for server_end in (listener, conn, *jobs.values()):
+            server_end.close()
+        _run_child(request, fds, run)
+    for fd in fds:
+        os.close(fd)
+    try:
+        _send(conn, {"pid": pid})
+    except OSError:
+        pass  # the job's process is gone already: the next select sees its end closed
+    jobs[pid] = conn
+
+
+def _reap(jobs: dict[int, socket.socket]) -> None:
+    """Send each ended child's exit status to its job's process."""
+    while jobs:
+        pid, wait_status = os.waitpid(-1, os.WNOHANG)
+        if pid == 0:
+            return
+        conn = jobs.pop(pid, None)
+        if conn is None:
+            continue
+        with contextlib.suppress(OSError), conn:
+            _send(conn, {"status": _exit_status(wait_status)})
+
+
+def start_worker(log: str | Path) -> str:
+    """Start a server for this process's jobs and point ``EINEXUS_WORKER`` at its socket, which it returns.
+
+    It does not wait: jobs that start while the server imports run on their own. The socket lives in a
+    private temporary folder (a Unix socket's path is limited to about 100 bytes, which a deep working
+    directory exceeds). The server stops with ``stop_worker`` or when this process ends.
+    """
+    global _server
+    path = os.path.join(tempfile.mkdtemp(prefix=_FOLDER_PREFIX), "socket")
+    # every rule runs one thread; a fresh job sets OMP_NUM_THREADS before numpy loads OpenBLAS, and the
+    # server's libraries, loaded once, must be sized as that job's would be
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    with open(log, "w") as out:
+        _server = subprocess.Popen(
+            [sys.executable, "-m", "einexus.worker", path, str(os.getpid())],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+    os.environ[ENV_VAR] = path
+    return path
+
+
+def wait_until_serving(path: str, timeout: float = 120.0) -> bool:
+    """Whether the server at ``path`` listens within ``timeout`` seconds (for tests and benchmarks)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if os.path.exists(path):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def stop_worker() -> None:
+    """Stop the server ``start_worker`` started (its jobs are done); the jobs after it run on their own."""
+    global _server
+    os.environ.pop(ENV_VAR, None)
+    if _server is not None and _server.poll() is None:
+        _server.terminate()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            _server.wait(timeout=10)
+    _server = None
+
+
+if __name__ == "__main__":
+    serve(sys.argv[1], int(sys.argv[2]))
