@@ -87,23 +87,33 @@ def forward(path: str, argv: list[str]) -> int | None:
     except OSError:
         conn.close()
         return None
+    job: list[int] = []  # the child's pid, once the server has sent it
+    pending: list[int] = []  # signals that came before it
+
+    def pass_on(signum: int, frame: object) -> None:
+        if not job:
+            pending.append(signum)
+            return
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(job[0], signum)
+
+    previous = {signum: signal.signal(signum, pass_on) for signum in FORWARDED_SIGNALS}
     with conn:
         request = {"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ)}
         _send(conn, request, [0, 1, 2])
         started, _ = _receive(conn)
-        if started is None:
-            return None  # the worker is stopping: nothing ran
-        pid = started["pid"]
-
-        def pass_on(signum: int, frame: object) -> None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(pid, signum)
-
-        for signum in FORWARDED_SIGNALS:
-            signal.signal(signum, pass_on)
+        if started is None:  # the worker is stopping: nothing ran, and this process takes its signals
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+            for signum in pending:
+                signal.raise_signal(signum)
+            return None
+        job.append(started["pid"])
+        for signum in pending:
+            pass_on(signum, None)
         finished, _ = _receive(conn)
     if finished is None:
-        print(f"einexus: the worker at {path} stopped before job {pid} ended", file=sys.stderr)
+        print(f"einexus: the worker at {path} stopped before job {job[0]} ended", file=sys.stderr)
         return 1
     return finished["status"]
 
@@ -116,10 +126,10 @@ def _exit_status(wait_status: int) -> int:
 
 
 def _run_child(request: dict, fds: list[int], run: Runner) -> None:
-    """In the forked child: become the job (streams, directory, environment, signals), run it, exit."""
+    """In the forked child: become the job (group, streams, directory, environment, signals) and run it."""
     status = 1
     try:
-        os.setsid()
+        os.setpgid(0, 0)  # the server does the same from its side, whichever runs first
         # the job's streams take descriptors 0-2, under the same sys.std* objects: handlers that imports
         # bound to sys.stderr (MLflow's logging) then write to the job's log as well
         for target, fd in enumerate(fds):
@@ -127,6 +137,7 @@ def _run_child(request: dict, fds: list[int], run: Runner) -> None:
             os.close(fd)
         for signum in FORWARDED_SIGNALS:
             signal.signal(signum, signal.default_int_handler if signum == signal.SIGINT else signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, FORWARDED_SIGNALS)  # what came since the fork arrives now
         os.chdir(request["cwd"])
         os.environ.clear()
         os.environ.update(request["env"])
@@ -136,6 +147,9 @@ def _run_child(request: dict, fds: list[int], run: Runner) -> None:
         status = stop.code if isinstance(stop.code, int) else 0 if stop.code is None else 1
         if status == 1 and not isinstance(stop.code, int):
             print(stop.code, file=sys.stderr)
+    except KeyboardInterrupt:  # SIGINT: a fresh interpreter ends as killed by it
+        traceback.print_exc()
+        status = 128 + signal.SIGINT
     except BaseException:
         traceback.print_exc()
     finally:
@@ -219,11 +233,17 @@ def _start_job(listener: socket.socket, jobs: dict[int, socket.socket], run: Run
         return
     sys.stdout.flush()
     sys.stderr.flush()
+    # a signal the job's process passes on may come as soon as it has the pid: the child holds signals
+    # until its own handlers are set, and its process group exists before the pid is sent
+    signal.pthread_sigmask(signal.SIG_BLOCK, FORWARDED_SIGNALS)
     pid = os.fork()
     if pid == 0:
         for server_end in (listener, conn, *jobs.values()):
             server_end.close()
         _run_child(request, fds, run)
+    with contextlib.suppress(OSError):  # the child may have done it already
+        os.setpgid(pid, pid)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, FORWARDED_SIGNALS)
     for fd in fds:
         os.close(fd)
     try:

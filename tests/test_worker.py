@@ -128,13 +128,14 @@ def test_exit_statuses_and_a_crash_come_back(sleepy_server):
     assert crashing.returncode == 1 and b"RuntimeError: a job's bug" in err
 
 
-def test_a_signal_to_the_job_process_reaches_the_job(sleepy_server):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_to_the_job_process_reaches_the_job(sleepy_server, signum):
     path, server = sleepy_server
     client = _client(path, "60", "0")
     job = _job_of(server)
-    client.send_signal(signal.SIGTERM)
+    client.send_signal(signum)
     client.communicate(timeout=60)
-    assert client.returncode == 128 + signal.SIGTERM  # what a shell reports for a job SIGTERM ended
+    assert client.returncode == 128 + signum  # what a shell reports for a job the signal ended
     assert _gone(job)
 
 
