@@ -100,8 +100,11 @@ def forward(path: str, argv: list[str]) -> int | None:
     previous = {signum: signal.signal(signum, pass_on) for signum in FORWARDED_SIGNALS}
     with conn:
         request = {"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ)}
-        _send(conn, request, [0, 1, 2])
-        started, _ = _receive(conn)
+        try:
+            _send(conn, request, [0, 1, 2])
+            started, _ = _receive(conn)
+        except OSError:
+            started = None
         if started is None:  # the worker is stopping: nothing ran, and this process takes its signals
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
@@ -111,7 +114,10 @@ def forward(path: str, argv: list[str]) -> int | None:
         job.append(started["pid"])
         for signum in pending:
             pass_on(signum, None)
-        finished, _ = _receive(conn)
+        try:
+            finished, _ = _receive(conn)
+        except OSError:
+            finished = None
     if finished is None:
         print(f"einexus: the worker at {path} stopped before job {job[0]} ended", file=sys.stderr)
         return 1
