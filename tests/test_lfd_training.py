@@ -17,7 +17,7 @@ from einexus.models.student_io import load_student
 from einexus.steps.lfd import lfd_step, teacher_cache_step
 from einexus.train.lfd import EventInput, TrainParams, train_student, view_inputs
 from einexus.train.lfd_data import read_teacher_cache
-from einexus.train.views import warp_image
+from einexus.train.views import warp_image, warp_mask
 
 torch.set_num_threads(1)
 
@@ -136,6 +136,30 @@ def test_a_frame_teacher_sees_the_whole_rotated_frame(setup, tmp_path, extractor
         descriptors = cache.targets["descriptors"][k].astype(np.float32)
         from_frame = np.abs(descriptors - at_view["descriptors"].numpy()).max()
         assert np.abs(descriptors - alone["descriptors"][0].numpy()).max() > 10 * from_frame
+    for seq in opened:
+        seq.close()
+
+
+@pytest.mark.parametrize("frame_teacher", [{}, {"superpoint": 4}])
+def test_crops_as_tall_as_the_frame_are_padded_without_events(setup, frame_teacher: dict) -> None:
+    # the paper's case (256 px rotated crops on MVSEC's 260 rows) at the tiny sequences' 48 rows
+    from einexus.data.sequence import Sequence
+
+    root, seqs, _ = setup
+    params = lfd_params()
+    params["lfd"]["crop"]["pooled"] = 48
+    params["lfd"]["frame_teacher"] = frame_teacher
+    out = root / f"tall{len(frame_teacher)}.h5"
+    teacher_cache_step(params, root / "superpoint.pt", seqs, out, root / f"tall{len(frame_teacher)}.run_id")
+    cache = read_teacher_cache(out)
+    assert cache.targets["scores"].shape == (24, 1, 48, 48)
+    assert cache.targets["descriptors"].shape == (24, 256, 6, 6)
+    opened = [Sequence.open(p) for p in seqs]
+    _, masks = view_inputs(cache, opened, EventInput("voxel", 3, 200))
+    inside = np.stack([warp_mask(np.ones((48, 64), bool), A, 48) for A in cache.affine])
+    assert (~inside).any(axis=(1, 2)).sum() > 12  # most views are padded ...
+    assert not (masks[:, 0] & ~inside).any()  # ... and their padding has no events
+    assert masks[:, 0].any()
     for seq in opened:
         seq.close()
 
