@@ -26,6 +26,7 @@ import json
 import os
 import pkgutil
 import select
+import shutil
 import signal
 import socket
 import struct
@@ -48,7 +49,7 @@ _HEADER = struct.Struct("!I")
 _FOLDER_PREFIX = "einexus-worker-"  # start_worker's socket folder, which the server removes
 
 Runner = Callable[[list[str]], int]
-_server: subprocess.Popen | None = None  # the server start_worker started
+_server: tuple[subprocess.Popen, str] | None = None  # the server start_worker started, and its socket
 
 
 def _send(conn: socket.socket, message: dict, fds: list[int] | None = None) -> None:
@@ -285,7 +286,7 @@ def start_worker(log: str | Path) -> str:
     # server's libraries, loaded once, must be sized as that job's would be
     env = dict(os.environ, OMP_NUM_THREADS="1")
     with open(log, "w") as out:
-        _server = subprocess.Popen(
+        process = subprocess.Popen(
             [sys.executable, "-m", "einexus.worker", path, str(os.getpid())],
             env=env,
             stdin=subprocess.DEVNULL,
@@ -293,6 +294,7 @@ def start_worker(log: str | Path) -> str:
             stderr=subprocess.STDOUT,
             start_new_session=True,
         )
+    _server = (process, path)
     os.environ[ENV_VAR] = path
     return path
 
@@ -310,12 +312,16 @@ def wait_until_serving(path: str, timeout: float = 120.0) -> bool:
 def stop_worker() -> None:
     """Stop the server ``start_worker`` started (its jobs are done); the jobs after it run on their own."""
     global _server
-    os.environ.pop(ENV_VAR, None)
-    if _server is not None and _server.poll() is None:
-        _server.terminate()
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            _server.wait(timeout=10)
+    if _server is None:
+        return
+    process, path = _server
     _server = None
+    os.environ.pop(ENV_VAR, None)
+    if process.poll() is None:
+        process.terminate()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            process.wait(timeout=10)
+    shutil.rmtree(os.path.dirname(path), ignore_errors=True)  # a server stopped while importing left it
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from einexus import worker
 EINEXUS = [sys.executable, "-m", "einexus"]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def einexus_worker(tmp_path_factory) -> str:
     """A worker with the real preload, serving this test process; its socket path."""
     log = tmp_path_factory.mktemp("worker") / "worker.log"
@@ -56,6 +56,15 @@ def test_a_command_gets_its_own_directory_environment_streams_and_status(einexus
     assert bad_worker.returncode == bad_alone.returncode == 2
     assert bad_worker.stderr == bad_alone.stderr
     assert bad_worker.stderr.count("\n") == 1 and "missing.csv" in bad_worker.stderr
+
+
+def test_a_worker_stopped_while_it_imports_leaves_nothing(tmp_path):
+    # a Snakemake run with nothing to do stops its worker at once, before it has bound its socket
+    path = worker.start_worker(tmp_path / "worker.log")
+    worker.stop_worker()
+    assert worker.ENV_VAR not in os.environ
+    assert not os.path.exists(os.path.dirname(path))
+    worker.stop_worker()  # twice, or with none started: nothing to do
 
 
 def test_without_a_worker_at_the_socket_the_command_runs_here(tmp_path):
