@@ -253,6 +253,7 @@ def _start_job(listener: socket.socket, jobs: dict[int, socket.socket], run: Run
     signal.pthread_sigmask(signal.SIG_UNBLOCK, FORWARDED_SIGNALS)
     for fd in fds:
         os.close(fd)
+    print(f"job {pid} in {request['cwd']}: einexus {' '.join(request['argv'])}", flush=True)
     try:
         _send(conn, {"pid": pid})
     except OSError:

@@ -23,13 +23,13 @@ EINEXUS = [sys.executable, "-m", "einexus"]
 
 
 @pytest.fixture
-def einexus_worker(tmp_path_factory) -> str:
-    """A worker with the real preload, serving this test process; its socket path."""
+def einexus_worker(tmp_path_factory) -> tuple[str, Path]:
+    """A worker with the real preload, serving this test process; its socket path and log."""
     log = tmp_path_factory.mktemp("worker") / "worker.log"
     path = worker.start_worker(log)
     os.environ.pop(worker.ENV_VAR)  # only the commands below may use it
     assert worker.wait_until_serving(path), log.read_text()
-    yield path
+    yield path, log
     worker.stop_worker()
     assert not os.path.exists(path) and not os.path.exists(os.path.dirname(path))
 
@@ -39,8 +39,9 @@ def _einexus(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.Comp
 
 
 def test_a_command_gets_its_own_directory_environment_streams_and_status(einexus_worker, tmp_path):
+    path, log = einexus_worker
     runs = {}
-    for name, extra in (("alone", {}), ("worker", {worker.ENV_VAR: einexus_worker})):
+    for name, extra in (("alone", {}), ("worker", {worker.ENV_VAR: path})):
         cwd = tmp_path / name
         cwd.mkdir()
         env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{cwd / 'mlflow.db'}", **extra}
@@ -56,6 +57,10 @@ def test_a_command_gets_its_own_directory_environment_streams_and_status(einexus
     assert bad_worker.returncode == bad_alone.returncode == 2
     assert bad_worker.stderr == bad_alone.stderr
     assert bad_worker.stderr.count("\n") == 1 and "missing.csv" in bad_worker.stderr
+    served = log.read_text()  # the worker ran both, in the job's directory
+    assert f"in {tmp_path / 'worker'}: einexus mlflow-init" in served
+    assert f"in {tmp_path / 'worker'}: einexus provenance missing.csv" in served
+    assert str(tmp_path / "alone") not in served
 
 
 def test_a_worker_stopped_while_it_imports_leaves_nothing(tmp_path):
