@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from einexus.errors import UNWRITABLE, EinexusError, os_error_line
-from einexus.names import BASELINES, TRAINABLE_BASELINES
+from einexus.names import BASELINES, TRAINABLE_BASELINES, WORKER_ENV_VAR
 
 METHOD_CHOICES = ("image-image", "teacher-events", "ours", *BASELINES)
 
@@ -782,11 +782,11 @@ def _set_threads(n: int) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """The ``einexus`` command: in the workflow's worker if one is running (``einexus.worker``), else here."""
-    from einexus.worker import ENV_VAR, forward
-
     argv = sys.argv[1:] if argv is None else argv
-    path = os.environ.get(ENV_VAR)
-    if path:
+    path = os.environ.get(WORKER_ENV_VAR)
+    if path:  # the worker's module only then: a job without one does not pay for its imports
+        from einexus.worker import forward
+
         status = forward(path, argv)
         if status is not None:
             return status

@@ -23,3 +23,7 @@ EC_TEXT_FILES = ("events.txt", "images.txt", "groundtruth.txt", "calib.txt")
 def scene_of(sequence: str) -> str:
     """MVSEC names sequences ``{scene}{n}``: indoor_flying4 belongs to the indoor_flying calibration."""
     return re.sub(r"\d+$", "", sequence)
+
+
+# The environment variable naming the jobs' fork server's socket (einexus.worker), read by every command
+WORKER_ENV_VAR = "EINEXUS_WORKER"

@@ -38,7 +38,8 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-ENV_VAR = "EINEXUS_WORKER"
+from einexus.names import WORKER_ENV_VAR as ENV_VAR
+
 # what the step modules import, and what a job's first MLflow call imports (its sqlite store and migrations)
 PRELOAD = (
     *("numpy", "torch", "mlflow", "cv2", "kornia", "h5py", "pandas", "numba", "matplotlib.pyplot"),
@@ -151,9 +152,11 @@ def _run_child(request: dict, fds: list[int], run: Runner) -> None:
         sys.argv = ["einexus", *request["argv"]]
         status = run(request["argv"])
     except SystemExit as stop:  # as the interpreter ends on it: an int is the status, else printed, 1
-        status = stop.code if isinstance(stop.code, int) else 0 if stop.code is None else 1
-        if status == 1 and not isinstance(stop.code, int):
+        if stop.code is None or isinstance(stop.code, int):
+            status = stop.code or 0
+        else:
             print(stop.code, file=sys.stderr)
+            status = 1
     except KeyboardInterrupt:  # SIGINT: a fresh interpreter ends as killed by it
         traceback.print_exc()
         status = 128 + signal.SIGINT
