@@ -13,6 +13,13 @@ Usage (from the repository root)::
 
     python benchmarks/bench_scale.py --repeats 3
     python benchmarks/bench_scale.py --stages lightglue,ransac --repeats 5
+    python benchmarks/bench_scale.py --stages "training step" --profile 8 --size 2
+
+``--profile N`` replaces the timing table: each chosen stage runs twice at one of its sizes (``--size``,
+1 to 3, default 1: the smallest) under
+``torch.profiler`` after one warm-up, and the N operators with the most self CPU time are printed with their
+share of the total. It shows whether a stage is bound by its arithmetic (matrix products, convolutions)
+or by something a change of code could remove.
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ from einexus.models.reconstruction import build_reconstructor  # noqa: E402
 from einexus.models.registry import new_image_extractor  # noqa: E402
 from einexus.train.lightglue_loss import lightglue_loss  # noqa: E402
 from einexus.train.losses import lfd_loss  # noqa: E402
+from einexus.train.reconstruction import window_loss  # noqa: E402
 
 IMAGE_SIZES = ((173, 130), (346, 260), (692, 520))  # (width, height): half, MVSEC's DAVIS346, double
 KEYPOINTS = (256, 512, 1024)
@@ -202,6 +210,32 @@ def prepare_reconstruction(name: str) -> Callable[[tuple[int, int]], Callable[[]
     return prepare
 
 
+def prepare_reconstruction_step(
+    name: str, batch: int = 2, window: int = 8
+) -> Callable[[int], Callable[[], object]]:
+    """One training step of a video reconstructor, as ``train_reconstruction`` takes it: ``window`` frame
+    intervals of a ``crop``-px crop per sample, L1 + temporal loss, backward, Adam (the quick preset's
+    batch 2 and 8 intervals)."""
+
+    def prepare(crop: int) -> Callable[[], object]:
+        torch.manual_seed(0)
+        model = build_reconstructor(name).train()
+        optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+        voxels = torch.randn(batch, window, model.num_bins, crop, crop)
+        frames = torch.rand(batch, window, 1, crop, crop)
+
+        def step() -> object:
+            loss = window_loss(model, voxels, frames, "l1", 1.0)["total"]
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            return loss
+
+        return step
+
+    return prepare
+
+
 def prepare_lfd_step(teacher_name: str, batch: int = 8) -> Callable[[int], Callable[[], object]]:
     """One distillation step (forward, the three losses, backward, AdamW) at the quick preset's widths."""
     teacher = new_image_extractor(teacher_name).eval()
@@ -274,6 +308,17 @@ def stages() -> list[Stage]:
         ),
         *(
             Stage(
+                f"reconstruction training step {name}, batch 2 x 8 intervals",
+                "step",
+                "crop",
+                CROPS,
+                crop_pixels,
+                prepare_reconstruction_step(name),
+            )
+            for name in ("e2vid_plus", "hypere2vid")
+        ),
+        *(
+            Stage(
                 f"LFD step {name} student, batch 8",
                 "step",
                 "crop",
@@ -292,20 +337,50 @@ def label(size: object) -> str:
     return f"{size:,}"
 
 
+def print_profile(stage: Stage, top: int, size: object) -> None:
+    """The ``top`` operators of two calls of the stage at ``size``, by self CPU time (module docstring)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    call = stage.prepare(size)
+    call()  # warm-up, as for the timings
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        call()
+        call()
+    events = sorted(prof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)
+    total = sum(e.self_cpu_time_total for e in events)
+    print(f"\n{stage.name}, {stage.size_label} {label(size)}: {total / 2e6:.3f} s per call")
+    print("| operator | calls per call | self CPU share |")
+    print("|---|---:|---:|")
+    for event in events[:top]:
+        print(f"| {event.key} | {event.count // 2} | {100 * event.self_cpu_time_total / total:.1f}% |")
+    sys.stdout.flush()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument(
         "--stages", default="", help="comma-separated words; a stage runs if its name has one"
     )
+    parser.add_argument(
+        "--profile", type=int, default=0, metavar="N", help="print each stage's top N operators instead"
+    )
+    parser.add_argument("--size", type=int, default=1, choices=(1, 2, 3), help="which size --profile runs")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")
+    if args.profile < 0:
+        parser.error("--profile must be 0 (time the stages) or more")
     torch.set_num_threads(1)
     wanted = [w.strip().lower() for w in args.stages.split(",") if w.strip()]
     chosen = [s for s in stages() if not wanted or any(w in s.name.lower() for w in wanted)]
     if not chosen:
         parser.error(f"no stage matches {args.stages!r}")
+    if args.profile:
+        print(f"torch {torch.__version__}, 1 thread, profiled with torch.profiler")
+        for stage in chosen:
+            print_profile(stage, args.profile, stage.sizes[args.size - 1])
+        return 0
     print(f"torch {torch.__version__}, 1 thread, median of {args.repeats} after one warm-up")
     print("| stage | unit | size | s at size 1 | s at size 2 | s at size 3 | ratios | exponent |")
     print("|---|---|---|---:|---:|---:|---|---:|")
