@@ -172,6 +172,21 @@ def prepare_lightglue(k: int) -> Callable[[], object]:
     return lambda: matcher.match(f0, f1)
 
 
+def optimiser_step(
+    optimizer: torch.optim.Optimizer, loss_of: Callable[[], torch.Tensor]
+) -> Callable[[], object]:
+    """The call a training stage times: its loss, the backward pass and one optimiser step."""
+
+    def step() -> object:
+        loss = loss_of()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        return loss
+
+    return step
+
+
 def prepare_lightglue_step(k: int, batch: int = 4) -> Callable[[], object]:
     torch.manual_seed(0)
     model = new_lightglue(128).train()
@@ -183,15 +198,11 @@ def prepare_lightglue_step(k: int, batch: int = 4) -> Callable[[], object]:
     gt1 = torch.full((batch, k), -1)
     valid = torch.ones(batch, k, dtype=torch.bool)
 
-    def step() -> object:
+    def loss_of() -> torch.Tensor:
         outputs = layer_outputs(model, kpts0, kpts1, desc0, desc1, size, size)
-        loss = lightglue_loss(outputs, gt0, gt1, valid, valid)["total"]
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        return loss
+        return lightglue_loss(outputs, gt0, gt1, valid, valid)["total"]
 
-    return step
+    return optimiser_step(optimizer, loss_of)
 
 
 def prepare_reconstruction(name: str) -> Callable[[tuple[int, int]], Callable[[], object]]:
@@ -224,14 +235,7 @@ def prepare_reconstruction_step(
         voxels = torch.randn(batch, window, model.num_bins, crop, crop)
         frames = torch.rand(batch, window, 1, crop, crop)
 
-        def step() -> object:
-            loss = window_loss(model, voxels, frames, "l1", 1.0)["total"]
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            return loss
-
-        return step
+        return optimiser_step(optimizer, lambda: window_loss(model, voxels, frames, "l1", 1.0)["total"])
 
     return prepare
 
@@ -251,14 +255,7 @@ def prepare_lfd_step(teacher_name: str, batch: int = 8) -> Callable[[int], Calla
             target = teacher(torch.rand(batch, 1, crop, crop))
         mask = torch.rand(batch, 1, crop, crop) < 0.3
 
-        def step() -> object:
-            loss, _ = lfd_loss(student(events), target, mask)
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            return loss
-
-        return step
+        return optimiser_step(optimizer, lambda: lfd_loss(student(events), target, mask)[0])
 
     return prepare
 
