@@ -15,11 +15,10 @@ Usage (from the repository root)::
     python benchmarks/bench_scale.py --stages lightglue,ransac --repeats 5
     python benchmarks/bench_scale.py --stages "training step" --profile 8 --size 2
 
-``--profile N`` replaces the timing table: each chosen stage runs twice at one of its sizes (``--size``,
-1 to 3, default 1: the smallest) under
-``torch.profiler`` after one warm-up, and the N operators with the most self CPU time are printed with their
-share of the total. It shows whether a stage is bound by its arithmetic (matrix products, convolutions)
-or by something a change of code could remove.
+``--profile N`` replaces the timing table: after one warm-up, each chosen stage runs twice under
+``torch.profiler`` at one of its sizes (``--size``, 1 to 3, default 1: the smallest), and the N operators
+with the most self CPU time are printed with their share of the total. It shows whether a stage is bound
+by its arithmetic (matrix products, convolutions) or by something a change of code could remove.
 """
 
 from __future__ import annotations
@@ -38,6 +37,7 @@ from dataclasses import dataclass  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from torch.profiler import ProfilerActivity, profile  # noqa: E402
 
 from einexus.evaluate.metrics import estimate_relative_pose  # noqa: E402
 from einexus.events import voxel_grid  # noqa: E402
@@ -336,8 +336,6 @@ def label(size: object) -> str:
 
 def print_profile(stage: Stage, top: int, size: object) -> None:
     """The ``top`` operators of two calls of the stage at ``size``, by self CPU time (module docstring)."""
-    from torch.profiler import ProfilerActivity, profile
-
     call = stage.prepare(size)
     call()  # warm-up, as for the timings
     with profile(activities=[ProfilerActivity.CPU]) as prof:
