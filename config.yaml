@@ -220,6 +220,10 @@ lfd:
   weight_decay: 1.0e-2
   checkpoint_every: 100
   student:
+    # random: the authors' VGG student from scratch (the widths below); teacher: a copy of the teacher
+    # (SuperPoint's VGG, SiLK's VGG, DISK's U-Net) whose input conv reads the bins (models/student_init.py).
+    # One value for all extractors, or one per extractor.
+    init: random
     pooled: {stage_channels: [64, 64, 128], detector_channels: 256}            # the paper's widths
     full_resolution: {stage_channels: [32, 32, 64], detector_channels: 64}     # narrowed for CPU
     # Per-extractor dilations of the backbone convs (per stage, one per conv; extractors not listed: none).

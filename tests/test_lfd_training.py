@@ -44,6 +44,7 @@ def lfd_params(epochs: int = 2) -> dict:
             "weight_decay": 1e-2,
             "checkpoint_every": 2,
             "student": {
+                "init": "random",
                 "pooled": {"stage_channels": [8, 8, 16], "detector_channels": 16},
                 "full_resolution": {"stage_channels": [4, 4, 8], "detector_channels": 8},
                 "dilations": {"disk": [[1, 1], [1, 1], [2, 4], [8, 2]]},
@@ -241,6 +242,27 @@ def test_lfd_step_builds_and_records_the_configured_dilations(setup) -> None:
     student, info = load_student(out)
     assert info.dilations == student.dilations == ((1, 2), (1, 1), (2, 4), (8, 2))
     assert [block[0].dilation[0] for stage in student.stages for block in stage] == [1, 2, 1, 1, 2, 4, 8, 2]
+
+
+def test_lfd_step_can_start_the_student_from_its_teacher(setup) -> None:
+    root, seqs, cache = setup
+    params = lfd_params(epochs=1)
+    params["lfd"]["student"]["init"] = {"superpoint": "teacher"}
+    out = root / "from_teacher" / "voxel_dt200_feats+score+desc.pt"
+    out.parent.mkdir()
+    lfd_step(params, root / "superpoint.pt", cache, seqs, "voxel", 200, "feats+score+desc", out, root / "t.id")
+    student, info = load_student(out)
+    _, teacher = load_image_extractor(root / "superpoint.pt")
+    assert info.init == "teacher" and type(student) is type(teacher) and student.input_channels == 3
+    assert info.student_source.startswith("trained:einexus LFD from the teacher's weights, 6 steps")
+    trained = dict(student.named_parameters())
+    # only the input conv changed shape; the rest started from the teacher and was trained from there
+    assert trained["conv1a.weight"].shape == (64, 3, 3, 3)
+    for name, value in teacher.named_parameters():
+        if name != "conv1a.weight":
+            assert trained[name].shape == value.shape, name
+    assert not torch.equal(trained["convDb.weight"], teacher.convDb.weight)
+    assert (trained["convDb.weight"] - teacher.convDb.weight).abs().max() < 0.1  # near where it started
 
 
 def test_a_cache_from_other_sequences_or_an_unknown_loss_set_is_refused(setup) -> None:

@@ -52,12 +52,53 @@ class ImageExtractor(nn.Module):
     def __init__(self) -> None:
         super().__init__()
         self.weights_source = "random-init"
+        # Channels ``forward`` takes: 1 (a grey image) unless ``widen_input`` made the net read event bins.
+        self.input_channels = 1
+
+    def input_conv(self) -> nn.Conv2d:
+        """The convolution that reads the input: the first ``Conv2d`` in module order (each subclass's)."""
+        return next(m for m in self.modules() if isinstance(m, nn.Conv2d))
+
+    def widen_input(self, channels: int) -> None:
+        """Make the net read a ``channels``-bin event tensor instead of a grey image (a student's start).
+
+        The input convolution's kernel over its image channels is summed into one grey kernel (DISK reads
+        the grey image replicated to RGB, so its grey kernel is the sum of the three) and spread equally,
+        ``1 / channels`` of it on each bin. Equal, because a bin is a slice of the window and the image
+        teacher knows nothing of time: no slice should start out weighing more than another. Divided,
+        so that the first layer then sees the bins' mean, which stays on the scale of an image's contrast
+        as the number of bins grows (the voxel grid's non-zero cells have unit variance); the teacher's
+        own biases and every later layer are kept as they are.
+        """
+        if not isinstance(channels, int) or isinstance(channels, bool) or channels < 1:
+            raise EinexusError(f"{self.name}: input channels must be a positive integer, got {channels!r}")
+        old = self.input_conv()
+        grey = old.weight.detach().sum(dim=1, keepdim=True)
+        new = nn.Conv2d(
+            channels,
+            old.out_channels,
+            old.kernel_size,
+            stride=old.stride,
+            padding=old.padding,
+            dilation=old.dilation,
+            bias=old.bias is not None,
+        )
+        with torch.no_grad():
+            new.weight.copy_(grey.expand(-1, channels, -1, -1) / channels)
+            if old.bias is not None:
+                new.bias.copy_(old.bias.detach())
+        new.requires_grad_(old.weight.requires_grad)
+        parent_name, _, child = next(n for n, m in self.named_modules() if m is old).rpartition(".")
+        setattr(self.get_submodule(parent_name) if parent_name else self, child, new)
+        self.input_channels = channels
 
     def check_image(self, image: Tensor, min_size: int = 1) -> None:
-        """One-line EinexusError unless ``image`` is a float ``[B, 1, H, W]`` tensor with H, W >= min_size."""
-        if not isinstance(image, Tensor) or image.dim() != 4 or image.shape[1] != 1:
+        """One-line EinexusError unless ``image`` is float ``[B, input_channels, H, W]``, H, W >= min_size."""
+        channels = self.input_channels
+        if not isinstance(image, Tensor) or image.dim() != 4 or image.shape[1] != channels:
             shape = list(image.shape) if isinstance(image, Tensor) else type(image).__name__
-            raise EinexusError(f"{self.name}: expected a grey image tensor [B, 1, H, W], got {shape}")
+            kind = "a grey image tensor" if channels == 1 else "an event tensor"
+            raise EinexusError(f"{self.name}: expected {kind} [B, {channels}, H, W], got {shape}")
         if not image.is_floating_point():
             raise EinexusError(f"{self.name}: expected a float image in [0, 1], got dtype {image.dtype}")
         if min(image.shape[-2:]) < min_size:

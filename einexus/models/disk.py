@@ -35,7 +35,8 @@ Outputs (see ``checkpoints.ImageExtractor``), all at full resolution (``stride =
   after sampling at keypoints; normalising densely gives the same vectors at every pixel).
 
 Input: the grey image is replicated to the three channels DISK was trained on (kornia's
-``grayscale_to_rgb``), values as given in ``[0, 1]``. Sizes not divisible by 16 (the U-Net downsamples 4
+``grayscale_to_rgb``), values as given in ``[0, 1]``; a DISK widened to event bins (``widen_input``, a
+teacher-initialised student) reads its bins as they are. Sizes not divisible by 16 (the U-Net downsamples 4
 times): padded at the bottom and right to the next multiple of 16 (``pad_mode``, default ``"replicate"``, so
 no artificial edge is created; kornia's own ``pad_if_not_divisible`` zero-pads) and every map is cropped back
 to ``H x W``. A 16x16 padded image would leave a 1x1 bottleneck, which InstanceNorm rejects, so such an image
@@ -133,7 +134,8 @@ class DISK(ImageExtractor):
             )
         if pad_h or pad_w:
             image = F.pad(image, (0, pad_w, 0, pad_h), mode=self.pad_mode)
-        features, output = self.unet(image.expand(-1, 3, -1, -1))
+        rgb = image.expand(-1, 3, -1, -1) if self.input_channels == 1 else image  # widened: bins as they are
+        features, output = self.unet(rgb)
         crop = (..., slice(0, height), slice(0, width))
         logits = output[:, self.descriptor_dim :][crop] / SCORE_TEMPERATURE
         descriptors = F.normalize(output[:, : self.descriptor_dim][crop], p=2, dim=1)

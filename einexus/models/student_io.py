@@ -8,6 +8,11 @@ on (representation, bins, Δt) and both weight labels: the teacher's and the stu
 The architecture includes the backbone convs' ``dilations``, which the state dict cannot show (a dilated
 conv has the weights of an undilated one). Files written before dilation existed have no ``dilations``
 key; they are read as all ones, the only architecture there was then.
+
+``init`` says which architecture it is (``models.student_init``): ``random``, the VGG student built from
+the width fields, or ``teacher``, the teacher's own architecture reading ``num_bins`` bins (the width and
+dilation fields then hold the VGG defaults and are not read). Files written before ``init`` existed are
+``random``, the only student there was then.
 """
 
 from __future__ import annotations
@@ -19,8 +24,12 @@ import torch
 
 from einexus.errors import DataError, EinexusError
 from einexus.io import atomic_path
-from einexus.models.checkpoints import read_model_file
+from einexus.models.checkpoints import ImageExtractor, read_model_file
 from einexus.models.event_extractor import NO_DILATION, EventExtractor
+from einexus.models.registry import new_image_extractor
+from einexus.models.student_init import STUDENT_INITS
+
+Student = EventExtractor | ImageExtractor  # by ``StudentInfo.init``: random | teacher
 
 FILE_FORMAT = "einexus-event-extractor"
 
@@ -42,9 +51,16 @@ class StudentInfo:
     detector_channels: int
     stage_channels: tuple[int, ...]
     dilations: tuple[tuple[int, int], ...]  # per backbone stage, one per conv (1 = undilated)
+    init: str = "random"  # models.student_init.STUDENT_INITS
 
-    def build(self) -> EventExtractor:
+    def build(self) -> Student:
         """A fresh student with this architecture."""
+        if self.init not in STUDENT_INITS:
+            raise EinexusError(f"unknown student init {self.init!r}")
+        if self.init == "teacher":
+            student = new_image_extractor(self.extractor)
+            student.widen_input(self.num_bins)
+            return student
         return EventExtractor(
             in_channels=self.num_bins,
             stride=self.stride,
@@ -57,21 +73,21 @@ class StudentInfo:
         )
 
 
-def save_student(model: EventExtractor, info: StudentInfo, path: str | Path) -> None:
+def save_student(model: Student, info: StudentInfo, path: str | Path) -> None:
     """Write the student file atomically (module docstring)."""
     payload = {"format": FILE_FORMAT, "model": model.state_dict(), "info": asdict(info)}
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
 
 
-def load_student(path: str | Path) -> tuple[EventExtractor, StudentInfo]:
+def load_student(path: str | Path) -> tuple[Student, StudentInfo]:
     """The frozen student (eval mode, no gradients) and its info; one-line DataError for a bad file."""
     state, raw = read_model_file(
         path,
         FILE_FORMAT,
         "event-extractor",
         {f.name for f in fields(StudentInfo)},
-        optional_fields=frozenset({"dilations"}),
+        optional_fields=frozenset({"dilations", "init"}),
     )
     # A file from before dilation existed has no "dilations": its student had none (all ones). The weights
     # would load into a dilated net just as well, so the default must be this explicit one, not a guess.

@@ -7,9 +7,10 @@ from pathlib import Path
 import torch
 
 from einexus.errors import EinexusError
-from einexus.models.event_extractor import NO_DILATION, EventExtractor
+from einexus.models.event_extractor import DETECTOR_CHANNELS, NO_DILATION, STAGE_CHANNELS, EventExtractor
 from einexus.models.registry import load_image_extractor
-from einexus.models.student_io import StudentInfo, save_student
+from einexus.models.student_init import student_init, teacher_student
+from einexus.models.student_io import Student, StudentInfo, save_student
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 from einexus.train.lfd import EventInput, TrainParams, distil
@@ -92,35 +93,53 @@ def lfd_step(
     )
     seed = params["seed"]
     torch.manual_seed(seed)  # the same initial student for every ablation of one extractor
-    student = EventExtractor.for_teacher(
-        teacher,
-        lfd["num_bins"],
-        stage_channels=tuple(student_cfg["stage_channels"]),
-        detector_channels=student_cfg["detector_channels"],
-        dilations=lfd["student"]["dilations"].get(name),  # extractors not listed: no dilation
-    )
+    init = student_init(lfd["student"]["init"], name)
     steps = train.epochs * (cache.num_views // train.batch)
-    dilated = "" if student.dilations == NO_DILATION else f", dilations {list(map(list, student.dilations))}"
+    if init == "teacher":
+        student: Student = teacher_student(teacher, lfd["num_bins"])
+        architecture: dict = {
+            "feat_channels": teacher.feature_channels,
+            "detector_channels": DETECTOR_CHANNELS,  # not read: the teacher's own heads
+            "stage_channels": STAGE_CHANNELS,
+            "dilations": NO_DILATION,
+        }
+        origin = f"trained:einexus LFD from the teacher's weights, {steps} steps, seed {seed}"
+    else:
+        student = EventExtractor.for_teacher(
+            teacher,
+            lfd["num_bins"],
+            stage_channels=tuple(student_cfg["stage_channels"]),
+            detector_channels=student_cfg["detector_channels"],
+            dilations=lfd["student"]["dilations"].get(name),  # extractors not listed: no dilation
+        )
+        architecture = {
+            "feat_channels": student.feat_channels,
+            "detector_channels": student.detector_channels,
+            "stage_channels": student.stage_channels,
+            "dilations": student.dilations,
+        }
+        dilations = student.dilations
+        dilated = "" if dilations == NO_DILATION else f", dilations {list(map(list, dilations))}"
+        origin = f"trained:einexus LFD, {steps} steps, seed {seed}{dilated}"
     info = StudentInfo(
         extractor=name,
         teacher_source=teacher.weights_source,
-        student_source=f"trained:einexus LFD, {steps} steps, seed {seed}{dilated}",
+        student_source=origin,
         representation=representation,
         num_bins=lfd["num_bins"],
         dt_ms=dt_ms,
         losses=ABLATIONS[losses],
-        stride=student.stride,
-        descriptor_dim=student.descriptor_dim,
-        feat_channels=student.feat_channels,
-        detector_channels=student.detector_channels,
-        stage_channels=student.stage_channels,
-        dilations=student.dilations,
+        stride=teacher.stride,
+        descriptor_dim=teacher.descriptor_dim,
+        init=init,
+        **architecture,
     )
     run_params = {
         "extractor": name,
         "representation": representation,
         "dt_ms": dt_ms,
         "losses": losses,
+        "student_init": init,
         "weights_source": teacher.weights_source,
         "student_source": info.student_source,
         "threads": torch.get_num_threads(),

@@ -25,6 +25,7 @@ from einexus.evaluate.metrics import descriptor_angle_deg, nearest_neighbour_pai
 from einexus.events import event_mask, represent
 from einexus.features import extract_features
 from einexus.models.event_extractor import EventExtractor
+from einexus.models.student_io import Student
 from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
 from einexus.train.lfd_data import TeacherCache
 from einexus.train.losses import lfd_loss
@@ -86,7 +87,7 @@ def view_inputs(
 
 
 def validate(
-    student: EventExtractor,
+    student: Student,
     cache: TeacherCache,
     sequences: list[Sequence],
     event_input: EventInput,
@@ -115,7 +116,7 @@ def validate(
 
 @deterministic_algorithms()
 def train_student(
-    student: EventExtractor,
+    student: Student,
     cache: TeacherCache,
     inputs: np.ndarray,
     masks: np.ndarray,
@@ -170,7 +171,7 @@ def train_student(
 
 
 def distil(
-    student: EventExtractor,
+    student: Student,
     cache: TeacherCache,
     sequence_paths: list[Path],
     event_input: EventInput,
@@ -192,7 +193,8 @@ def distil(
     with contextlib.ExitStack() as stack:
         sequences = [stack.enter_context(Sequence.open(p)) for p in sequence_paths]
         inputs, masks = view_inputs(cache, sequences, event_input)
-        student.set_score_statistics(*logit_statistics(cache.targets["scores"], masks, student.stride))
+        if isinstance(student, EventExtractor):  # a teacher-initialised student keeps its teacher's detector
+            student.set_score_statistics(*logit_statistics(cache.targets["scores"], masks, student.stride))
         log([(0, {"event_pixel_fraction": float(masks.mean())})])
         return train_student(
             student,

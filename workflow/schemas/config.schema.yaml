@@ -59,6 +59,7 @@ definitions:
     minItems: 4
     maxItems: 4
     items: {type: array, minItems: 2, maxItems: 2, items: {type: integer, minimum: 1}}
+  student_init: {type: string, enum: [random, teacher]}  # models.student_init.STUDENT_INITS
   sequence_list:
     type: array
     minItems: 1
@@ -377,8 +378,17 @@ properties:
       student:
         type: object
         additionalProperties: false
-        required: [pooled, full_resolution, dilations]
+        required: [init, pooled, full_resolution, dilations]
         properties:
+          init:  # random | teacher for every extractor, or per extractor (extractors not listed: random)
+            oneOf:
+              - {$ref: "#/definitions/student_init"}
+              - type: object
+                additionalProperties: false
+                properties:
+                  superpoint: {$ref: "#/definitions/student_init"}
+                  silk: {$ref: "#/definitions/student_init"}
+                  disk: {$ref: "#/definitions/student_init"}
           pooled: {$ref: "#/definitions/student_width"}
           full_resolution: {$ref: "#/definitions/student_width"}
           dilations:  # extractor -> its student's dilations; extractors not listed have none
