@@ -47,6 +47,7 @@ rule all:
         MVSEC_PAIRS,
         "results/figure_benchmark_pairs.png",
         [f"results/{name}.csv" for name in TABLES],
+        "results/claims.csv",
         "results/figure_temporal.csv",
         "results/figure_matches.png",
         "results/figure_reconstructions.png",

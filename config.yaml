@@ -304,6 +304,11 @@ inference_time:
   # the extractor each event-to-video baseline is timed with (the paper's pairs; FireNet is not in it)
   baselines: {e2vid_plus: superpoint, hypere2vid: silk, firenet: superpoint}
 
+# results/claims.{csv,md}: each claim of the paper that the tables test, with a verdict from a paired bootstrap
+# over the test pairs (or frames), seeded from `seed`: holds / contradicted / within noise / not run.
+claims:
+  bootstrap: 2000              # resamples of the 95% interval of each difference
+
 # How local jobs start. worker: one process imports torch, MLflow and OpenCV once and forks each job from
 # it (einexus.worker), which saves every job the 7-10 s of those imports. Jobs compute the same; their
 # `benchmark:` files still time them but no longer see their memory and CPU time, so the main run leaves

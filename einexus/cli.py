@@ -374,6 +374,20 @@ def _cmd_table(args: argparse.Namespace) -> None:
     )
 
 
+def _cmd_claims(args: argparse.Namespace) -> None:
+    from einexus.steps.claims import claims_step
+
+    claims_step(
+        _params(args.params),
+        args.items,
+        args.out,
+        args.markdown,
+        args.runs,
+        args.run_id,
+        tuple(args.not_run),
+    )
+
+
 def _cmd_figure_temporal(args: argparse.Namespace) -> None:
     from einexus.steps.tables import figure_temporal_step
 
@@ -722,6 +736,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=Path, required=True, help="each row's MLflow run id (CSV)")
     p.add_argument("--run-id", type=Path, required=True)
     p.add_argument("--not-run", action="append", default=[], help="extractor|method|matcher|reason, repeated")
+
+    p = add("claims", _cmd_claims, "the paper's claims, each with a paired-bootstrap verdict")
+    p.add_argument("--params", required=True)
+    p.add_argument("--items", type=Path, nargs="+", required=True, help="per-pair/per-frame evaluation CSVs")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--markdown", type=Path, required=True)
+    p.add_argument("--runs", type=Path, required=True, help="each claim's two MLflow run ids (CSV)")
+    p.add_argument("--run-id", type=Path, required=True)
+    p.add_argument(
+        "--not-run", action="append", default=[], help="dataset|extractor|method|matcher|reason, repeated"
+    )
 
     p = add("synth-rig-sequence", _cmd_synth_rig_sequence, "render a synthetic event + RGB rig recording")
     p.add_argument("--params", required=True)

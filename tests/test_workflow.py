@@ -181,6 +181,29 @@ def test_ec_tables_come_from_ec_runs_at_ecs_window(smoke_run):
     assert not (smoke_run / f"models/lfd/mvsec/superpoint/{student}.pt").exists()
 
 
+def test_claims_table_gives_every_claim_a_verdict_from_the_smoke_runs_items(smoke_run):
+    claims = pd.read_csv(smoke_run / "results/claims.csv", keep_default_na=False, na_values=[""])
+    assert set(claims["verdict"]) <= {"holds", "contradicted", "within noise", "not run"}
+    assert len(set(claims["claim"])) == 7  # each of the paper's claims that the tables test has rows
+    ran = claims[claims["verdict"] != "not run"]
+    assert ran[["a", "b", "difference", "ci_low", "ci_high"]].notna().all().all()
+    assert ((ran["ci_low"] <= ran["difference"]) & (ran["difference"] <= ran["ci_high"])).all()
+    rpe = ran[ran["metric"] == "rpe_auc@20"]
+    assert set(rpe.loc[rpe["dataset"] == "MVSEC", "num_items"]) == {20}  # the smoke preset's pairs
+    assert set(rpe.loc[rpe["dataset"] == "EC", "num_items"]) == {12}
+    not_run = claims[claims["verdict"] == "not run"]
+    assert not_run[["a", "b", "difference"]].isna().all().all() and (not_run["note"].str.len() > 0).all()
+    firenet = claims[(claims["method_b"] == "FireNet") & (claims["matcher"] == "MNN")]  # Ours vs FireNet
+    assert len(firenet) == 3 + 2  # MVSEC's three extractors, EC's two
+    expected = "within noise|holds|contradicted" if "FireNet" in BASELINES else "not run"
+    assert firenet["verdict"].str.fullmatch(expected).all()
+    md = (smoke_run / "results/claims.md").read_text()
+    assert "2000 resamples" in md and "seed 0" in md and "20 MVSEC-RPE pairs" in md
+    run_id = (smoke_run / "results/claims.csv.run_id").read_text().strip()
+    runs = pd.read_csv(smoke_run / "results/claims.runs.csv", keep_default_na=False)
+    assert len(runs) == len(claims) and run_id not in set(runs["run_id_a"])
+
+
 def test_rig_table_comes_from_the_rigs_own_student_and_reconstructions(smoke_run):
     table = pd.read_csv(smoke_run / "results/table_evimo2.csv")
     # the smoke preset's rig baseline is E2VID+ (evimo2.baseline), which the supplement's table does not have

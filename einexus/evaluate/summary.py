@@ -93,6 +93,14 @@ def _errors(items: pd.DataFrame, column: str, ok: np.ndarray) -> np.ndarray:
     return np.where(ok & np.isfinite(e), e, np.inf)
 
 
+def item_errors(items: pd.DataFrame, column: str) -> np.ndarray:
+    """The per-item errors that the AUCs are built from: a row whose status is not ``ok``, or whose error is
+    not finite, is a failure (``inf``), which ``error_auc``'s ``count_failures`` then keeps or drops."""
+    if not len(items):
+        return np.zeros(0)
+    return _errors(items, column, (items["status"].astype(str) == "ok").to_numpy())
+
+
 def _text(value: object) -> str:
     return "" if value is None else str(value)
 
@@ -117,7 +125,7 @@ def summarize(items: pd.DataFrame, task: str, meta: dict, count_failures: bool) 
     )
     okrows = items[ok] if len(items) else items
     if task == "rpe":
-        errors = _errors(items, "pose_error", ok) if len(items) else np.zeros(0)
+        errors = item_errors(items, "pose_error")
         row["rpe_inlier"] = _mean(okrows["inlier_ratio"]) if len(okrows) else math.nan
         for t in RPE_THRESHOLDS_DEG:
             row[f"rpe_ratio@{t}"] = error_ratio(errors, t, count_failures=True)
@@ -125,7 +133,7 @@ def summarize(items: pd.DataFrame, task: str, meta: dict, count_failures: bool) 
         for t, auc in zip(RPE_THRESHOLDS_DEG, aucs, strict=True):
             row[f"rpe_auc@{t}"] = 100.0 * auc
     else:
-        errors = _errors(items, "he_error", ok) if len(items) else np.zeros(0)
+        errors = item_errors(items, "he_error")
         for c in SIMILARITY_MEANS:
             row[c] = _mean(items[c]) if len(items) else math.nan
         row["he_inlier"] = _mean(okrows["he_inlier"]) if len(okrows) else math.nan

@@ -139,3 +139,41 @@ rule table_inference_time:
         " --baseline-matcher-files {input.baseline_matchers:q} --pairs {input.pairs}"
         " --sequences {input.sequences} --out {output.csv} --markdown {output.markdown}"
         " --run-id {output.run_id} &> {log}"
+
+
+def per_item(summary):
+    """An evaluation's per-pair (or per-frame) file, written beside its summary."""
+    return summary.removesuffix(".summary.csv") + ".csv"
+
+
+# results/claims.{csv,md}: the per-pair files of Tables 2 and 3 and Ours' per-frame files of Tables 4, 5 and
+# Fig. 6 (the reconstruction baselines' similarity rows take part in no claim).
+CLAIMS_SUMMARIES = list(
+    dict.fromkeys(
+        TABLES["table_rpe"][1]
+        + TABLES["table_ec_rpe"][1]
+        + [s for s in TABLES["table_representation"][1] + TABLES["table_loss_ablation"][1] + TEMPORAL_INPUTS if "/ours-" in s]
+    )
+)
+CLAIMS_NOT_RUN = [f"mvsec|{r}" for r in NOT_RUN["table_rpe"]] + [f"ec|{r}" for r in NOT_RUN["table_ec_rpe"]]
+
+
+rule claims:
+    input:
+        per_item=[per_item(s) for s in CLAIMS_SUMMARIES],
+        summaries=CLAIMS_SUMMARIES,
+    output:
+        csv="results/claims.csv",
+        markdown="results/claims.md",
+        runs="results/claims.runs.csv",
+        run_id="results/claims.csv.run_id",
+    params:
+        cfg=lambda w: params_json("claims"),
+        not_run=" ".join(f"--not-run {shlex.quote(r)}" for r in CLAIMS_NOT_RUN),
+    log:
+        "logs/tables/claims.log",
+    benchmark:
+        "logs/bench/claims.tsv"
+    shell:
+        "einexus claims --params {params.cfg:q} --items {input.per_item:q} --out {output.csv}"
+        " --markdown {output.markdown} --runs {output.runs} --run-id {output.run_id} {params.not_run} &> {log}"

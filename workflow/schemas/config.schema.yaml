@@ -3,7 +3,7 @@ description: einexus configuration, after the chosen preset has been merged in
 type: object
 additionalProperties: false
 required: [preset, seed, mlflow, mvsec, download, synthetic, benchmark, extractors, lfd, lightglue, evaluation,
-           baselines, inference_time, evimo2, execution]
+           baselines, inference_time, evimo2, claims, execution]
 definitions:
   extractor_weights:
     type: object
@@ -503,6 +503,12 @@ properties:
           temporal_weight: {type: number, minimum: 0}
           checkpoint_every: {type: integer, minimum: 1}
       figure_frames: {type: integer, minimum: 1}
+  claims:
+    type: object
+    additionalProperties: false
+    required: [bootstrap]
+    properties:
+      bootstrap: {type: integer, minimum: 100}
   inference_time:
     type: object
     additionalProperties: false
