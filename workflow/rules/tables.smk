@@ -141,26 +141,26 @@ rule table_inference_time:
         " --run-id {output.run_id} &> {log}"
 
 
-def per_item(summary):
-    """An evaluation's per-pair (or per-frame) file, written beside its summary."""
-    return summary.removesuffix(".summary.csv") + ".csv"
-
-
 # results/claims.{csv,md}: the per-pair files of Tables 2 and 3 and Ours' per-frame files of Tables 4, 5 and
-# Fig. 6 (the reconstruction baselines' similarity rows take part in no claim).
+# Fig. 6 (the reconstruction baselines' similarity rows take part in no claim); each beside its summary.
 CLAIMS_SUMMARIES = list(
     dict.fromkeys(
         TABLES["table_rpe"][1]
         + TABLES["table_ec_rpe"][1]
-        + [s for s in TABLES["table_representation"][1] + TABLES["table_loss_ablation"][1] + TEMPORAL_INPUTS if "/ours-" in s]
+        + [
+            s
+            for s in TABLES["table_representation"][1] + TABLES["table_loss_ablation"][1] + TEMPORAL_INPUTS
+            if Path(s).name.startswith("ours-")
+        ]
     )
 )
+CLAIMS_ITEMS = [s.removesuffix(".summary.csv") + ".csv" for s in CLAIMS_SUMMARIES]
 CLAIMS_NOT_RUN = [f"mvsec|{r}" for r in NOT_RUN["table_rpe"]] + [f"ec|{r}" for r in NOT_RUN["table_ec_rpe"]]
 
 
 rule claims:
     input:
-        per_item=[per_item(s) for s in CLAIMS_SUMMARIES],
+        per_item=CLAIMS_ITEMS,
         summaries=CLAIMS_SUMMARIES,
     output:
         csv="results/claims.csv",
