@@ -16,6 +16,7 @@ include: "workflow/rules/ec.smk"
 include: "workflow/rules/benchmark.smk"
 include: "workflow/rules/extractors.smk"
 include: "workflow/rules/lfd.smk"
+include: "workflow/rules/lfd_curve.smk"
 include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/lightglue.smk"
 include: "workflow/rules/baselines.smk"
@@ -52,6 +53,7 @@ rule all:
         "results/figure_reconstructions.png",
         "results/figure_nms_topk.csv",
         "results/figure_lightglue_steps.csv",
+        "results/figure_lfd_steps.csv",
         "results/table_inference_time.csv",
         [f"results/extractors/{e}_homography.csv" for e in EXTRACTORS],
     default_target: True

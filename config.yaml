@@ -235,6 +235,10 @@ lfd:
     representations: [voxel, stack, time_surface]
     losses: [score, desc, score+desc, feats+score+desc]
     dt_ms: [100, 200, 400, 800]
+  # results/figure_lfd_steps.{csv,png}: each extractor's main student distilled again from each init (random,
+  # teacher) as above, validated at step 0 and every `every` steps (and the last), with its RPE AUC@20 by MNN
+  # on `num_pairs` test pairs, evenly spaced (Image-Image and Teacher on events on the same pairs beside it)
+  curve: {every: 50, num_pairs: 30}
 
 # LightGlue trained on ground-truth matches: one matcher per {extractor, method, init}.
 lightglue:
@@ -359,6 +363,7 @@ presets:
       epochs: 1
       batch: 4
       checkpoint_every: 4
+      curve: {every: 2, num_pairs: 4}
       student:
         full_resolution: {stage_channels: [8, 8, 16], detector_channels: 16}
       ablations:
@@ -417,6 +422,7 @@ presets:
       val_frames_per_sequence: 8
       epochs: 50
       checkpoint_every: 500
+      curve: {every: 12500, num_pairs: 600}   # step 0 and every 12500 of the 125000 steps
       student:
         full_resolution: {stage_channels: [64, 64, 128], detector_channels: 256}
     lightglue: {k: 1024, num_pairs: 20000, val_pairs: 200, frame_stride: 1, steps: 125000, batch: 8,

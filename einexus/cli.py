@@ -142,6 +142,31 @@ def _cmd_lfd(args: argparse.Namespace) -> None:
     )
 
 
+def _cmd_lfd_curve(args: argparse.Namespace) -> None:
+    from einexus.steps.lfd_curve import lfd_curve_step
+
+    lfd_curve_step(
+        _params(args.params),
+        args.student_init,
+        args.extractor_file,
+        args.cache,
+        args.sequences,
+        args.image_features,
+        args.test_pairs,
+        args.test_sequences,
+        args.infer_dt_ms,
+        args.out,
+        args.csv,
+        args.run_id,
+    )
+
+
+def _cmd_figure_lfd_steps(args: argparse.Namespace) -> None:
+    from einexus.steps.lfd_curve import figure_lfd_steps_step
+
+    figure_lfd_steps_step(_params(args.params), args.curves, args.out, args.figure, args.run_id)
+
+
 def _cmd_rpe(args: argparse.Namespace) -> None:
     from einexus.steps.evaluate import METHOD_SLUGS, rpe_step
 
@@ -559,6 +584,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dt-ms", type=int, required=True)
     p.add_argument("--losses", required=True)
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("lfd-curve", _cmd_lfd_curve, "distil the main student, measuring it against its steps")
+    p.add_argument("--params", required=True)
+    p.add_argument("--student-init", required=True, choices=("random", "teacher"))
+    p.add_argument("--extractor-file", type=Path, required=True)
+    p.add_argument("--cache", type=Path, required=True)
+    p.add_argument("--sequences", type=Path, nargs="+", required=True, help="rectified training sequences")
+    p.add_argument("--image-features", type=Path, required=True, help="the test image-feature store")
+    p.add_argument("--test-pairs", type=Path, required=True, help="the MVSEC-RPE pairs file")
+    p.add_argument("--test-sequences", type=Path, nargs="+", required=True)
+    p.add_argument("--infer-dt-ms", type=int, required=True)
+    p.add_argument("--out", type=Path, required=True, help="the distilled student")
+    p.add_argument("--csv", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
+
+    p = add("figure-lfd-steps", _cmd_figure_lfd_steps, "the lfd-curve CSVs as one table and figure")
+    p.add_argument("--params", required=True)
+    p.add_argument("--curves", type=Path, nargs="+", required=True, help="lfd-curve CSVs")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--figure", type=Path, required=True)
     p.add_argument("--run-id", type=Path, required=True)
 
     p = add("image-features", _cmd_image_features, "the image extractor's features on every evaluated frame")

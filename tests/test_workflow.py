@@ -89,9 +89,18 @@ def test_lfd_runs_share_the_param_names_that_ablations_are_compared_by(smoke_run
             "select p.run_uuid, p.key, p.value from params p join runs r using (run_uuid)"
             " join experiments e using (experiment_id) where e.name = 'lfd'"
         ).fetchall()
+        curve_runs = {
+            run
+            for (run,) in db.execute("select run_uuid from tags where key = 'rule' and value = 'lfd_curve'")
+        }
     params: dict[str, dict[str, str]] = {}
+    curves: dict[str, dict[str, str]] = {}
     for run, key, value in rows:
-        params.setdefault(run, {})[key] = value
+        (curves if run in curve_runs else params).setdefault(run, {})[key] = value
+    # results/figure_lfd_steps: each extractor's main student again, from either init
+    assert sorted((p["extractor"], p["student_init"]) for p in curves.values()) == sorted(
+        (e, i) for e in ("superpoint", "silk", "disk") for i in ("random", "teacher")
+    )
     # 3 main students, a representation, a loss and a dt ablation (smoke), SuperPoint's and SiLK's on EC, and
     # SuperPoint's on the rig's reprojected frames (EVIMO2)
     assert len(params) == 9

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -13,10 +14,13 @@ from einexus.models.student_init import student_init, teacher_student
 from einexus.models.student_io import Student, StudentInfo, save_student
 from einexus.provenance import provenance
 from einexus.tracking import job_run
-from einexus.train.lfd import EventInput, TrainParams, distil
+from einexus.train.lfd import Curve, EventInput, TrainParams, distil
 from einexus.train.lfd_data import CacheParams, build_teacher_cache, read_teacher_cache
 from einexus.train.losses import ABLATIONS
 from einexus.train.views import ViewParams
+
+# measure(step, student, info, validation) -> metrics: ``train.lfd.Curve.measure`` with the student's info
+StudentMeasure = Callable[[int, Student, StudentInfo, dict[str, float]], dict[str, float]]
 
 
 def _kind(stride: int) -> str:
@@ -62,11 +66,16 @@ def lfd_step(
     losses: str,
     out: Path,
     run_id: Path,
+    measure: StudentMeasure | None = None,
+    curve_every: int = 0,
+    rule: str = "lfd",
 ) -> None:
     """Distil one student from the cached teacher and save it with ``student_io.save_student``.
 
     An interrupted job resumes from ``<out>.ckpt``; the checkpoint is removed once the student is saved, so
-    that a later forced rerun trains afresh instead of reloading a finished run.
+    that a later forced rerun trains afresh instead of reloading a finished run. ``measure``, if given, is a
+    curve's measurement at step 0 and every ``curve_every`` steps (``train.lfd.Curve``); it changes nothing
+    of the training. ``rule``: the MLflow run's ``rule`` tag.
     """
     if losses not in ABLATIONS:
         raise EinexusError(f"unknown loss set {losses!r}; expected one of {', '.join(ABLATIONS)}")
@@ -145,11 +154,14 @@ def lfd_step(
         "threads": torch.get_num_threads(),
         **params,
     }
-    tags = {"rule": "lfd", **provenance(params, seed)}
+    tags = {"rule": rule, **provenance(params, seed)}
     checkpoint = out.with_name(out.name + ".ckpt")
+    curve = None
+    if measure is not None:
+        curve = Curve(curve_every, lambda step, model, validation: measure(step, model, info, validation))
     with job_run("lfd", f"{name}/{out.stem}", run_params, tags, run_id) as run:
         final = distil(
-            student, cache, sequences, event_input, train, seed, checkpoint, run_params, run.log_steps
+            student, cache, sequences, event_input, train, seed, checkpoint, run_params, run.log_steps, curve
         )
         run.log_metrics({f"final_{k}": v for k, v in final.items()}, steps)
         save_student(student, info, out)

@@ -5,7 +5,9 @@ terms (``train.losses``) against the cached teacher outputs; the loss mask is th
 that saw at least one event). The view order of epoch ``e`` is a permutation seeded by ``(seed, e)``, so a
 resumed run draws exactly the batches the interrupted one would have. AdamW with a cosine schedule over all
 steps. After each epoch the student is validated on the held-out full frames: Repeatability@1 and VDA@1
-against the teacher's keypoints on the image, the paper's similarity measures.
+against the teacher's keypoints on the image, the paper's similarity measures. A ``Curve``, if given, also
+validates at step 0 and every ``Curve.every`` steps and hands each validation to ``Curve.measure`` (a curve
+against steps); the training itself is the same with or without one.
 """
 
 from __future__ import annotations
@@ -63,6 +65,37 @@ class TrainParams:
     k: int
     border: int
     nms_radius: int
+
+
+@dataclass(frozen=True)
+class Curve:
+    """Validations along the training: at step 0 (of a fresh start), every ``every`` steps and the last.
+
+    ``measure(step, student, validation)`` gets each validation (``validate``'s metrics) with the student in
+    eval mode, and returns more metrics to log with it at that step (e.g. a test evaluation). A checkpoint
+    is written after each, so a resumed run repeats none of them.
+    """
+
+    every: int
+    measure: Callable[[int, Student, dict[str, float]], dict[str, float]]
+
+    def __post_init__(self) -> None:
+        if self.every < 1:
+            raise EinexusError(f"a curve's validations must be at least 1 step apart, not {self.every}")
+
+    def point(self, step: int, student: Student, validation: dict[str, float]) -> dict[str, float]:
+        """``validation`` under ``CURVE_PREFIX`` and ``measure``'s metrics, the student back in training."""
+        student.eval()
+        try:
+            with torch.inference_mode():
+                extra = self.measure(step, student, dict(validation))
+        finally:
+            student.train()
+        return {**{CURVE_PREFIX + k: v for k, v in validation.items()}, **extra}
+
+
+# A curve's validations are logged at their step, the epoch validations at their epoch: other names.
+CURVE_PREFIX = "curve_"
 
 
 def view_inputs(
@@ -126,8 +159,10 @@ def train_student(
     config: dict,
     log: Callable[[list[tuple[int, dict[str, float]]]], None],
     validate_epoch: Callable[[], dict[str, float]],
+    curve: Curve | None = None,
 ) -> dict[str, float]:
-    """Run (or resume) the distillation; ``log([(step, metrics), ...])`` gets losses and epoch validations.
+    """Run (or resume) the distillation; ``log([(step, metrics), ...])`` gets losses and epoch validations,
+    and a ``curve``'s points (``Curve``) at their steps.
 
     Returns the last step's losses and the last validation.
     """
@@ -143,6 +178,8 @@ def train_student(
     last: dict[str, float] = {}
     val: dict[str, float] = {}
     pending: list[tuple[int, dict[str, float]]] = []
+    if curve is not None and start == 0:
+        pending.append((0, curve.point(0, student, validate_epoch())))
     progress = tqdm(range(start, total), desc=f"LFD {student.name}", unit="step", initial=start, total=total)
     for step in progress:
         epoch, position = divmod(step, steps_per_epoch)
@@ -163,7 +200,13 @@ def train_student(
         if epoch_done:
             val = validate_epoch()
             pending.append((epoch + 1, {**val, "epoch": epoch + 1}))
-        if epoch_done or (step + 1) % params.checkpoint_every == 0:
+        on_curve = curve is not None and ((step + 1) % curve.every == 0 or step + 1 == total)
+        if on_curve:
+            assert curve is not None
+            pending.append(
+                (step + 1, curve.point(step + 1, student, val if epoch_done else validate_epoch()))
+            )
+        if epoch_done or on_curve or (step + 1) % params.checkpoint_every == 0:
             save_checkpoint(checkpoint, student, optimizer, scheduler, config, epoch, step + 1, None, None)
             log(pending)  # what is logged is what a resumed run will not repeat
             pending = []
@@ -180,8 +223,10 @@ def distil(
     checkpoint: Path,
     config: dict,
     log: Callable[[list[tuple[int, dict[str, float]]]], None],
+    curve: Curve | None = None,
 ) -> dict[str, float]:
-    """Build the views' event inputs from the training sequences, then train (``train_student``).
+    """Build the views' event inputs from the training sequences, then train (``train_student``, with the
+    ``curve``, if any).
 
     ``sequence_paths`` must be the sequences the cache was cut from, in the same order.
     """
@@ -207,4 +252,5 @@ def distil(
             {**config, "train": asdict(params), "input": asdict(event_input)},
             log,
             lambda: validate(student, cache, sequences, event_input, params),
+            curve,
         )

@@ -91,6 +91,13 @@ def ec_params_json(*sections):
     return params_json(*sections, view=EC_CFG)
 
 
+def student_params_json(view=CFG):
+    """``params_json("lfd", "evaluation")`` without ``lfd.curve``: what a student's distillation and its
+    teacher cache read, so that the steps figure's settings retrain no student."""
+    lfd = {k: v for k, v in view["lfd"].items() if k != "curve"}
+    return params_json("lfd", "evaluation", view={**view, "lfd": lfd})
+
+
 def params_json_of(*paths):
     """Like params_json, with only the dotted config paths named ("ec.synthetic"), so that a change to an
     unrelated key of the same section reruns nothing."""

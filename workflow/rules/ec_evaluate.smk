@@ -11,7 +11,7 @@ use rule lfd_teacher_cache as ec_lfd_teacher_cache with:
         cache="data/lfd/ec/{extractor}/teacher_views.h5",
         run_id="data/lfd/ec/{extractor}/teacher_views.h5.run_id",
     params:
-        cfg=lambda w: ec_params_json("lfd", "evaluation"),
+        cfg=lambda w: student_params_json(EC_CFG),
     log:
         "logs/ec/lfd/teacher_cache_{extractor}.log",
     benchmark:
@@ -27,7 +27,7 @@ use rule lfd as ec_lfd with:
         student="models/lfd/ec/{extractor}/{representation}_dt{dt_ms}_{losses}.pt",
         run_id="models/lfd/ec/{extractor}/{representation}_dt{dt_ms}_{losses}.pt.run_id",
     params:
-        cfg=lambda w: ec_params_json("lfd", "evaluation"),
+        cfg=lambda w: student_params_json(EC_CFG),
     log:
         "logs/ec/lfd/{extractor}/{representation}_dt{dt_ms}_{losses}.log",
     benchmark:

@@ -10,7 +10,7 @@ rule lfd_teacher_cache:
         cache="data/lfd/mvsec/{extractor}/teacher_views.h5",
         run_id="data/lfd/mvsec/{extractor}/teacher_views.h5.run_id",
     params:
-        cfg=lambda w: params_json("lfd", "evaluation"),
+        cfg=lambda w: student_params_json(),
     log:
         "logs/lfd/teacher_cache_{extractor}.log",
     benchmark:
@@ -30,7 +30,7 @@ rule lfd:
         student="models/lfd/mvsec/{extractor}/{representation}_dt{dt_ms}_{losses}.pt",
         run_id="models/lfd/mvsec/{extractor}/{representation}_dt{dt_ms}_{losses}.pt.run_id",
     params:
-        cfg=lambda w: params_json("lfd", "evaluation"),
+        cfg=lambda w: student_params_json(),
     log:
         "logs/lfd/{extractor}/{representation}_dt{dt_ms}_{losses}.log",
     benchmark:

@@ -351,7 +351,8 @@ properties:
     type: object
     additionalProperties: false
     required: [representation, num_bins, dt_ms, losses, crop, views, rotation_deg, flips, frame_teacher,
-               val_frames_per_sequence, teacher_batch, epochs, batch, lr, weight_decay, checkpoint_every, student, ablations]
+               val_frames_per_sequence, teacher_batch, epochs, batch, lr, weight_decay, checkpoint_every, student, ablations,
+               curve]
     properties:
       representation: {$ref: "#/definitions/representation"}
       num_bins: {type: integer, minimum: 1, maximum: 64}
@@ -407,6 +408,13 @@ properties:
           representations: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/representation"}}
           losses: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/losses"}}
           dt_ms: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/dt_ms"}}
+      curve:  # results/figure_lfd_steps: no student of the tables reads it
+        type: object
+        additionalProperties: false
+        required: [every, num_pairs]
+        properties:
+          every: {type: integer, minimum: 1}
+          num_pairs: {type: integer, minimum: 1}
   lightglue:
     type: object
     additionalProperties: false

@@ -46,6 +46,7 @@ set-resources:
   # CPU in this version (they read no device setting), so they ask for no GPU rather than hold an idle one.
   image_extractor: {mem_mb: 16000, runtime: 720, cpus_per_task: 2, gpu: 1}
   lfd: {mem_mb: 16000, runtime: 1440}
+  lfd_curve: {mem_mb: 16000, runtime: 1440}
   lightglue_image_image: {mem_mb: 16000, runtime: 2880}
   lightglue_ours: {mem_mb: 16000, runtime: 2880}
   figure_lightglue_steps: {mem_mb: 16000, runtime: 2880}
