@@ -133,6 +133,7 @@ def test_the_curve_has_a_point_at_step_0_every_every_steps_and_the_last(setup):
     assert curve["num_pairs"].eq(12).all() and curve["extractor"].eq("superpoint").all()
     assert curve["init"].eq("random").all() and curve["main"].all()
     assert ours["student_source"].str.startswith(f"trained:einexus LFD, {TOTAL} steps").all()
+    assert curve.loc[curve["method"] != "Ours", "student_source"].isna().all()  # the lines have no student
     # nothing left to resume from, and the points file is gone once the CSV is written
     assert not out["student"].with_name(out["student"].name + ".ckpt").exists()
     assert not out["student"].with_name(out["student"].name + ".curve.json").exists()

@@ -25,7 +25,8 @@ ROWS = {  # column -> axis label
 INIT_STYLES = {"random": ("o", "C0"), "teacher": ("s", "C1")}  # marker, colour
 # the extractor's configured init (lfd.student.init: the tables' student) solid, the other dashed
 CONFIGURED, OTHER = "-", "--"
-REFERENCE_STYLES = {"Image-Image": ("k", "-."), "Teacher on events": ("0.45", ":")}
+# colour, line style, and whether the label sits above the line (below: the two do not collide when equal)
+REFERENCE_STYLES = {"Image-Image": ("k", "-.", True), "Teacher on events": ("0.45", ":", False)}
 
 
 def _configured(main: object) -> bool:
@@ -57,7 +58,7 @@ def plot_lfd_steps(df: pd.DataFrame, out_png: str | Path) -> None:
                     f"0{init}", Line2D([], [], marker=marker, color=colour, ms=4, label=f"Ours, {init} init")
                 )
             if metric == "rpe_auc@20":
-                for method, (colour, ls) in REFERENCE_STYLES.items():
+                for method, (colour, ls, above) in REFERENCE_STYLES.items():
                     ref = rows.loc[rows["method"] == method, metric]
                     if not len(ref):
                         continue
@@ -65,11 +66,12 @@ def plot_lfd_steps(df: pd.DataFrame, out_png: str | Path) -> None:
                     line = ax.axhline(value, color=colour, ls=ls, lw=1.2, label=method)
                     ax.annotate(
                         f"{method} {value:.1f}", (1.0, value), xycoords=("axes fraction", "data"),
-                        xytext=(-3, 2), textcoords="offset points", ha="right", va="bottom", fontsize=7,
-                        color=colour,
+                        xytext=(-3, 2 if above else -2), textcoords="offset points", ha="right",
+                        va="bottom" if above else "top", fontsize=7, color=colour,
                     )  # fmt: skip
                     handles.setdefault(f"~{method}", line)
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.margins(y=0.12)  # room for the reference lines' labels
             ax.grid(True, alpha=0.3)
             if row == 0:
                 ax.set_title(EXTRACTOR_DISPLAY_NAMES.get(extractor, extractor))

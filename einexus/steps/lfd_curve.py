@@ -125,14 +125,16 @@ def lfd_curve_step(
             lfd["losses"], out_student, run_id, measure, int(curve["every"]), rule="lfd_curve",
         )  # fmt: skip
         info = load_student(out_student)[1]
-        rows = [{"method": OURS, "step": s, **v} for s, v in sorted(points.items())]
-        rows += [{"method": m, AUC: references[m]} for m in REFERENCES]
+        rows = [
+            {"method": OURS, "step": s, **v, "student_source": info.student_source}
+            for s, v in sorted(points.items())
+        ]
+        rows += [{"method": m, AUC: references[m]} for m in REFERENCES]  # no student of their own
         df = pd.DataFrame(rows).assign(
             extractor=ev.extractor,
             init=init,
             main=student_init(lfd["student"]["init"], ev.extractor) == init,
             num_pairs=len(pairs),
-            student_source=info.student_source,
             run_id=run_id.read_text().strip(),
         )
         df["step"] = df["step"].astype("Int64")  # none for the reference lines
