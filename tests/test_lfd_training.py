@@ -250,7 +250,9 @@ def test_lfd_step_can_start_the_student_from_its_teacher(setup) -> None:
     params["lfd"]["student"]["init"] = {"superpoint": "teacher"}
     out = root / "from_teacher" / "voxel_dt200_feats+score+desc.pt"
     out.parent.mkdir()
-    lfd_step(params, root / "superpoint.pt", cache, seqs, "voxel", 200, "feats+score+desc", out, root / "t.id")
+    lfd_step(
+        params, root / "superpoint.pt", cache, seqs, "voxel", 200, "feats+score+desc", out, root / "t.id"
+    )
     student, info = load_student(out)
     _, teacher = load_image_extractor(root / "superpoint.pt")
     assert info.init == "teacher" and type(student) is type(teacher) and student.input_channels == 3
