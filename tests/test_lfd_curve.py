@@ -149,6 +149,10 @@ def test_the_curve_has_a_point_at_step_0_every_every_steps_and_the_last(setup):
         history = sorted((m.step, m.value) for m in client.get_metric_history(run.info.run_id, metric))
         assert [s for s, _ in history] == [0, EVERY, TOTAL], metric
         assert [v for _, v in history] == pytest.approx(ours[column].tolist()), metric
+    for method, name in (("Image-Image", "image_image"), ("Teacher on events", "teacher_events")):
+        logged = client.get_metric_history(run.info.run_id, f"test_rpe_auc_at_20_{name}")
+        value = curve.loc[curve["method"] == method, "rpe_auc@20"].iloc[0]
+        assert [(m.step, m.value) for m in logged] == [(0, pytest.approx(value))]
     # the epoch validation keeps its own names and steps (epochs)
     epochs = client.get_metric_history(run.info.run_id, "val_repeatability_at_1")
     assert [m.step for m in epochs] == [1]

@@ -10,7 +10,8 @@ spaced (``steps.evaluate.evaluate_rpe`` and ``evaluate.summary.summarize``, as t
 Image-Image and Teacher on events are evaluated on the same pairs, once per job: the figure's reference
 lines. The points measured so far are kept beside the student (``<student>.curve.json``), so a resumed job
 keeps what the interrupted one measured. The training's MLflow run (stage "lfd", rule "lfd_curve") logs
-each point at its step: ``curve_val_repeatability@1``, ``curve_val_vda@1`` and ``test_rpe_auc@20``.
+each point at its step: ``curve_val_repeatability@1``, ``curve_val_vda@1`` and ``test_rpe_auc@20``, and
+the reference lines at step 0 (``test_rpe_auc@20_image_image``, ``test_rpe_auc@20_teacher_events``).
 
 ``figure_lfd_steps_step`` gathers the jobs' CSVs into the figure's CSV and draws it
 (``report.figure_lfd_steps``).
@@ -49,6 +50,7 @@ from einexus.tracking import job_run
 VALIDATION = ("val_repeatability@1", "val_vda@1")
 AUC = "rpe_auc@20"
 REFERENCES = (IMAGE_IMAGE, TEACHER_ON_EVENTS)
+REFERENCE_METRICS = {IMAGE_IMAGE: "image_image", TEACHER_ON_EVENTS: "teacher_events"}  # logged at step 0
 COLUMNS = [
     "extractor",
     "init",
@@ -118,7 +120,10 @@ def lfd_curve_step(
             auc = subset_auc(ours, pairs, seqs, count_failures)
             points[step] = {**{k: validation.get(k) for k in VALIDATION}, AUC: auc}
             _write_points(points, points_file)
-            return {"test_" + AUC: auc}
+            lines = (
+                {f"test_{AUC}_{REFERENCE_METRICS[m]}": v for m, v in references.items()} if step == 0 else {}
+            )
+            return {"test_" + AUC: auc, **lines}
 
         lfd_step(
             training, extractor_file, cache_file, sequences, lfd["representation"], lfd["dt_ms"],
