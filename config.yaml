@@ -224,6 +224,10 @@ lfd:
     # (SuperPoint's VGG, SiLK's VGG, DISK's U-Net) whose input conv reads the bins (models/student_init.py).
     # One value for all extractors, or one per extractor.
     init: random
+    # A teacher-initialised student's learning rate: it starts where its teacher is, and lfd.lr (the
+    # paper's, for a net from scratch) moves it away (DISK on 60 validation pairs of the training sequences,
+    # MNN AUC@20: step 0 7.5, 240 steps at 1e-3 5.0, at 1e-4 11.3).
+    finetune_lr: 1.0e-4
     pooled: {stage_channels: [64, 64, 128], detector_channels: 256}            # the paper's widths
     full_resolution: {stage_channels: [32, 32, 64], detector_channels: 64}     # narrowed for CPU
     # Per-extractor dilations of the backbone convs (per stage, one per conv; extractors not listed: none).

@@ -50,6 +50,7 @@ def params() -> dict:
             "checkpoint_every": 2,
             "student": {
                 "init": "random",
+                "finetune_lr": 1e-4,
                 "pooled": {"stage_channels": [8, 8, 16], "detector_channels": 16},
                 "full_resolution": {"stage_channels": [4, 4, 8], "detector_channels": 8},
                 "dilations": {},

@@ -45,6 +45,7 @@ def lfd_params(epochs: int = 2) -> dict:
             "checkpoint_every": 2,
             "student": {
                 "init": "random",
+                "finetune_lr": 1e-4,
                 "pooled": {"stage_channels": [8, 8, 16], "detector_channels": 16},
                 "full_resolution": {"stage_channels": [4, 4, 8], "detector_channels": 8},
                 "dilations": {"disk": [[1, 1], [1, 1], [2, 4], [8, 2]]},
@@ -263,8 +264,23 @@ def test_lfd_step_can_start_the_student_from_its_teacher(setup) -> None:
     for name, value in teacher.named_parameters():
         if name != "conv1a.weight":
             assert trained[name].shape == value.shape, name
-    assert not torch.equal(trained["convDb.weight"], teacher.convDb.weight)
-    assert (trained["convDb.weight"] - teacher.convDb.weight).abs().max() < 0.1  # near where it started
+    moved = (trained["convDb.weight"] - teacher.convDb.weight).abs().max()
+    assert 0 < moved < 0.1  # trained from where it started
+
+
+def test_a_teacher_initialised_student_trains_at_the_finetune_lr(setup) -> None:
+    root, seqs, cache = setup
+    params = lfd_params(epochs=1)
+    params["lfd"]["student"].update(init="teacher", finetune_lr=1e-7)  # lfd.lr (1e-3) would move it further
+    out = root / "slow" / "voxel_dt200_feats+score+desc.pt"
+    out.parent.mkdir()
+    lfd_step(
+        params, root / "superpoint.pt", cache, seqs, "voxel", 200, "feats+score+desc", out, root / "l.id"
+    )
+    student, _ = load_student(out)
+    _, teacher = load_image_extractor(root / "superpoint.pt")
+    moved = (student.convDb.weight - teacher.convDb.weight).abs().max()
+    assert moved < 1e-5, moved  # 6 AdamW steps of at most ~lr each
 
 
 def test_a_cache_from_other_sequences_or_an_unknown_loss_set_is_refused(setup) -> None:

@@ -89,11 +89,12 @@ def lfd_step(
     lfd, ev = params["lfd"], params["evaluation"]
     student_cfg = lfd["student"][_kind(teacher.stride)]
     event_input = EventInput(representation, lfd["num_bins"], dt_ms, ev["event_mask_quirk"])
+    init = student_init(lfd["student"]["init"], name)
     train = TrainParams(
         losses=ABLATIONS[losses],
         epochs=lfd["epochs"],
         batch=lfd["batch"],
-        lr=lfd["lr"],
+        lr=lfd["student"]["finetune_lr"] if init == "teacher" else lfd["lr"],
         weight_decay=lfd["weight_decay"],
         checkpoint_every=lfd["checkpoint_every"],
         k=ev["k"],
@@ -102,7 +103,6 @@ def lfd_step(
     )
     seed = params["seed"]
     torch.manual_seed(seed)  # the same initial student for every ablation of one extractor
-    init = student_init(lfd["student"]["init"], name)
     steps = train.epochs * (cache.num_views // train.batch)
     if init == "teacher":
         student: Student = teacher_student(teacher, lfd["num_bins"])

@@ -379,7 +379,7 @@ properties:
       student:
         type: object
         additionalProperties: false
-        required: [init, pooled, full_resolution, dilations]
+        required: [init, finetune_lr, pooled, full_resolution, dilations]
         properties:
           init:  # random | teacher for every extractor, or per extractor (extractors not listed: random)
             oneOf:
@@ -390,6 +390,7 @@ properties:
                   superpoint: {$ref: "#/definitions/student_init"}
                   silk: {$ref: "#/definitions/student_init"}
                   disk: {$ref: "#/definitions/student_init"}
+          finetune_lr: {type: number, exclusiveMinimum: 0}  # a teacher-initialised student's (lfd.lr: from scratch)
           pooled: {$ref: "#/definitions/student_width"}
           full_resolution: {$ref: "#/definitions/student_width"}
           dilations:  # extractor -> its student's dilations; extractors not listed have none
