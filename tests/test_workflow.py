@@ -345,6 +345,18 @@ def test_the_lightglue_figures_settings_retrain_no_matcher(smoke_run, tmp_path):
     assert _planned_jobs(proc) == {}, proc.stdout[-4000:]
 
 
+def test_another_student_init_retrains_the_students_but_keeps_the_teacher_caches(smoke_run, tmp_path):
+    """A teacher cache reads the views and the teacher's detection, not the student's settings: a new
+    ``lfd.student.init`` replans the students and what follows them, never the cached targets."""
+    override = tmp_path / "init.yaml"
+    override.write_text("lfd:\n  student: {init: teacher, finetune_lr: 3.0e-5}\n")
+    proc = run_snakemake(smoke_run, "results/table_rpe.csv", flags=("-n", "--configfile", str(override)))
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    planned = _planned_jobs(proc)
+    assert planned.get("lfd", 0) > 0 and planned.get("rpe_ours", 0) > 0, planned
+    assert "lfd_teacher_cache" not in planned and "image_extractor" not in planned, planned
+
+
 def test_another_lightglue_schedule_retrains_the_matchers_but_extracts_no_features(smoke_run, tmp_path):
     """The training feature stores read only the keys that select the training pairs; the schedule (here
     ``lightglue.lr``, which the smoke preset leaves at the base's) is a matcher's, so changing it replans

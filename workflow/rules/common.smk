@@ -92,9 +92,21 @@ def ec_params_json(*sections):
 
 
 def student_params_json(view=CFG):
-    """``params_json("lfd", "evaluation")`` without ``lfd.curve``: what a student's distillation and its
-    teacher cache read, so that the steps figure's settings retrain no student."""
+    """``params_json("lfd", "evaluation")`` without ``lfd.curve``: what a student's distillation reads, so
+    that the steps figure's settings retrain no student."""
     lfd = {k: v for k, v in view["lfd"].items() if k != "curve"}
+    return params_json("lfd", "evaluation", view={**view, "lfd": lfd})
+
+
+# What a teacher cache reads (einexus.steps.lfd.teacher_cache_step): the views and the teacher's detection,
+# not the student's settings, so that a new student init or width reuses the cached targets.
+TEACHER_CACHE_LFD_KEYS = ("crop", "views", "rotation_deg", "flips", "frame_teacher", "val_frames_per_sequence")
+TEACHER_CACHE_LFD_KEYS += ("teacher_batch", "dt_ms", "ablations")
+
+
+def teacher_cache_params_json(view=CFG):
+    """The config slice of a teacher cache (``TEACHER_CACHE_LFD_KEYS`` and the evaluation's detection)."""
+    lfd = {k: view["lfd"][k] for k in TEACHER_CACHE_LFD_KEYS}
     return params_json("lfd", "evaluation", view={**view, "lfd": lfd})
 
 

@@ -11,7 +11,7 @@ use rule lfd_teacher_cache as ec_lfd_teacher_cache with:
         cache="data/lfd/ec/{extractor}/teacher_views.h5",
         run_id="data/lfd/ec/{extractor}/teacher_views.h5.run_id",
     params:
-        cfg=lambda w: student_params_json(EC_CFG),
+        cfg=lambda w: teacher_cache_params_json(EC_CFG),
     log:
         "logs/ec/lfd/teacher_cache_{extractor}.log",
     benchmark:

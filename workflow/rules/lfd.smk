@@ -10,7 +10,7 @@ rule lfd_teacher_cache:
         cache="data/lfd/mvsec/{extractor}/teacher_views.h5",
         run_id="data/lfd/mvsec/{extractor}/teacher_views.h5.run_id",
     params:
-        cfg=lambda w: student_params_json(),
+        cfg=lambda w: teacher_cache_params_json(),
     log:
         "logs/lfd/teacher_cache_{extractor}.log",
     benchmark:
