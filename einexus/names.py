@@ -16,6 +16,12 @@ BASELINES = ("e2vid_plus", "hypere2vid", "firenet")
 BASELINE_DISPLAY_NAMES = {"e2vid_plus": "E2VID+", "hypere2vid": "HyperE2VID", "firenet": "FireNet"}
 TRAINABLE_BASELINES = ("e2vid_plus", "hypere2vid")  # FireNet runs with its official weights only
 
+# models.matcher_io.INITS: how a LightGlue matcher file came to be (its file-name slug) -> its table label.
+# "released" is an official checkpoint as it was published, not trained here: the sanity anchor of the
+# trained ones. Only "scratch" and "finetune" are trainings (TRAINED_LIGHTGLUE_INITS).
+LIGHTGLUE_INITS = {"scratch": "LG (f.s.)", "finetune": "LG (f.t.)", "released": "LG (released)"}
+TRAINED_LIGHTGLUE_INITS = ("scratch", "finetune")
+
 # The Event Camera Dataset's text files in each sequence folder; beside them: images/*.png
 EC_TEXT_FILES = ("events.txt", "images.txt", "groundtruth.txt", "calib.txt")
 

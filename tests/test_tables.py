@@ -259,6 +259,18 @@ def test_rpe_mvsec_step_rows_paper_values_markdown_and_run(store, tmp_path):
     assert artifacts == ["rpe_mvsec.csv", "rpe_mvsec.md", "rpe_mvsec.runs.csv"]
 
 
+def test_the_released_lightglue_row_sits_before_the_fine_tuning_and_has_no_paper_value(store, tmp_path):
+    matchers = ("LG (f.t.)", "LG (released)", "MNN", "LG (f.s.)")
+    paths = [
+        make_summary(tmp_path, store, extractor="superpoint", method="Image-Image", matcher=m)[0]
+        for m in matchers
+    ]
+    df = build_table("rpe_mvsec", load_summaries(paths))
+    assert df["matcher"].tolist() == ["MNN", "LG (f.s.)", "LG (released)", "LG (f.t.)"]
+    paper = df.set_index("matcher")["rpe_auc@20_paper"]
+    assert math.isnan(paper["LG (released)"]) and paper[["MNN", "LG (f.s.)", "LG (f.t.)"]].notna().all()
+
+
 def test_a_row_that_could_not_run_says_why_and_has_no_numbers(store, tmp_path):
     path, _ = make_summary(tmp_path, store, extractor="superpoint", method="Image-Image", matcher="MNN")
     out_csv, out_md, out_runs = tmp_path / "t.csv", tmp_path / "t.md", tmp_path / "t.runs.csv"

@@ -1,9 +1,10 @@
-"""The file a trained LightGlue is kept in: ``models/lightglue/{dataset}/{extractor}/{method}_{init}.pt``.
+"""The file a LightGlue matcher is kept in: ``models/lightglue/{dataset}/{extractor}/{method}_{init}.pt``.
 
 ``{"format": "einexus-lightglue", "model": state_dict, "info": MatcherInfo as a dict}``. The info says
 which features it matches (extractor, method, the teacher's and, for Ours, the student's weights), how it
 was initialised, and how it was trained, so that an evaluation can refuse features it was not trained on
-and every table row can name the matcher's weights.
+and every table row can name the matcher's weights. A ``released`` file holds an official checkpoint as it
+was published (no training here), named for the features it is evaluated on like a trained one.
 """
 
 from __future__ import annotations
@@ -18,9 +19,11 @@ from einexus.errors import DataError
 from einexus.io import atomic_path
 from einexus.models.checkpoints import read_model_file
 from einexus.models.lightglue import new_lightglue
+from einexus.names import LIGHTGLUE_INITS
 
 FILE_FORMAT = "einexus-lightglue"
-INITS = {"scratch": "LG (f.s.)", "finetune": "LG (f.t.)"}  # file-name slug -> the paper's matcher label
+# file-name slug -> the matcher's label in the tables (the paper's two, and LG (released))
+INITS = LIGHTGLUE_INITS
 
 
 @dataclass(frozen=True)
@@ -30,7 +33,7 @@ class MatcherInfo:
     extractor: str
     method: str  # "Image-Image" or "Ours"
     init: str  # a key of INITS
-    init_source: str  # "random" or the weights it started from
+    init_source: str  # "random" or the weights it started from (released: the official checkpoint)
     teacher_source: str
     student_source: str  # "" for Image-Image
     input_dim: int

@@ -26,7 +26,8 @@ from einexus.report.summaries import TASK_METRICS, Summary
 PAPER_SUFFIX = "_paper"
 INTER_METHODS = ("Teacher on events", "Ours")  # an event extractor against the frame extractor
 BASELINE_ORDER = ("E2VID+", "HyperE2VID")  # video reconstruction, then any other baseline by name
-MATCHER_ORDER = ("MNN", "LG (f.s.)", "LG (f.t.)")
+# the paper's matchers; the released LightGlue (no training here: the anchor) before the f.t. started from it
+MATCHER_ORDER = ("MNN", "LG (f.s.)", "LG (released)", "LG (f.t.)")
 REPRESENTATIONS = {
     "stack": "Event Stack",
     "time_surface": "Time Surface",

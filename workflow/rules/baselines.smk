@@ -1,5 +1,6 @@
 # Event-to-video baselines: weights (downloaded, trained here or the user's), reconstructions of each test
-# sequence, E_I's features on them, then the image-image evaluations (MNN and the Image-Image LightGlue).
+# sequence, E_I's features on them, then the image-image evaluations (MNN and the Image-Image LightGlues:
+# f.s., f.t. and the released one).
 
 
 rule download_firenet:
@@ -93,7 +94,7 @@ rule rpe_baseline:
         infer_dt_ms=RPE_DT_MS,
         matcher=lambda w, input: f"--matcher-file {shlex.quote(input.matcher)}" if "matcher" in input.keys() else "",
     wildcard_constraints:
-        matcher=r"mnn|lg-scratch|lg-finetune",
+        matcher=r"mnn|lg-scratch|lg-finetune|lg-released",
     log:
         "logs/evaluate/rpe_{extractor}_{baseline}_{matcher}.log",
     benchmark:

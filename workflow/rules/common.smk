@@ -10,6 +10,7 @@ from einexus import __version__
 from einexus.config import ec_view, resolve
 from einexus.errors import ConfigError
 from einexus.names import BASELINE_DISPLAY_NAMES, EC_TEXT_FILES, EXTRACTORS, TRAINABLE_BASELINES, scene_of
+from einexus.names import LIGHTGLUE_INITS
 
 try:
     CFG = resolve(config, Path(workflow.current_basedir).parent / "schemas" / "config.schema.yaml")
@@ -48,7 +49,7 @@ wildcard_constraints:
     losses=r"[a-z+]+",
     student=r"(voxel|stack|time_surface)_dt[0-9]+_[a-z+]+",
     method=r"image-image|teacher-events",
-    init=r"scratch|finetune",
+    init=r"scratch|finetune",  # the trainings; the evaluation rules also take "released"
     baseline=r"e2vid_plus|hypere2vid|firenet",
 
 
@@ -162,9 +163,11 @@ def lightglue_official(extractor):
 
 
 def lightglue_matchers(extractor):
-    """(method, init) of every LightGlue the RPE table has for ``extractor`` (see config.yaml)."""
+    """(method, init) of every LightGlue the RPE table has for ``extractor`` (see config.yaml): f.s., f.t.
+    where configured, and the released one (no training here) where ``lightglue.official`` names it."""
     methods = ["image-image", f"ours-{MAIN_STUDENT}"]
     inits = ["scratch", "finetune"] if extractor in LG["finetune"] else ["scratch"]
+    inits += ["released"] if lightglue_official(extractor) else []
     return [
         (m, i)
         for m in methods
@@ -193,6 +196,14 @@ def lightglue_init_input(extractor, method, init):
 def lightglue_init_from(extractor, method, init):
     source = _lightglue_init(extractor, method, init)
     return f"--init-from {shlex.quote(source)}" if source else ""
+
+
+def lightglue_released_input(extractor):
+    """The released LightGlue of ``extractor`` as a named input (none when it is bundled)."""
+    official = lightglue_official(extractor)
+    if not official:
+        raise ValueError(f"no released LightGlue for {extractor} (lightglue.official.{extractor})")
+    return {} if official.startswith("bundled:") else {"official": official}
 
 
 def similarity_summary(extractor, method, infer_dt_ms, dataset="mvsec"):
@@ -240,6 +251,11 @@ def baseline_similarity_summary(extractor, baseline, dataset="mvsec"):
 def image_image_matcher_slugs(extractor):
     """The LightGlue slugs of the Image-Image rows, which the baselines share."""
     return [f"lg-{i}" for m, i in lightglue_matchers(extractor) if m == "image-image"]
+
+
+def matcher_label(slug):
+    """A matcher slug's label in the tables: mnn -> MNN, lg-<init> -> LIGHTGLUE_INITS[init]."""
+    return "MNN" if slug == "mnn" else LIGHTGLUE_INITS[slug.removeprefix("lg-")]
 
 
 def baseline_matcher(w):

@@ -1,5 +1,7 @@
 # LightGlue stage: training features of both sides, then one matcher per {extractor, method, init}, then
-# its RPE evaluation. Methods: image-image, ours-{student}; inits: scratch (f.s.), finetune (f.t.).
+# its RPE evaluation. Methods: image-image, ours-{student}; inits: scratch (f.s.), finetune (f.t.), and
+# released: lightglue.official as it was published, not trained here, in a matcher file of its own so that
+# the same evaluation rules run it (the LG (released) rows, for extractors that have one).
 
 
 rule lightglue_images:
@@ -95,6 +97,49 @@ rule lightglue_ours:
         " --out {output.matcher:q} --run-id {output.run_id:q} &> {log:q}"
 
 
+rule lightglue_released_image_image:
+    input:
+        unpack(lambda w: lightglue_released_input(w.extractor)),
+        model=image_extractor("{extractor}"),
+    output:
+        matcher=matcher("{extractor}", "image-image", "released"),
+        run_id=f"{matcher('{extractor}', 'image-image', 'released')}.run_id",
+    params:
+        cfg=lambda w: params_json_of(),
+        official=lambda w: shlex.quote(lightglue_official(w.extractor)),
+    log:
+        "logs/lightglue/{extractor}_image-image_released.log",
+    benchmark:
+        "logs/bench/lightglue_{extractor}_image-image_released.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} lightglue-released --params {params.cfg:q} --method image-image"
+        " --official {params.official} --extractor-file {input.model} --out {output.matcher}"
+        " --run-id {output.run_id} &> {log}"
+
+
+rule lightglue_released_ours:
+    input:
+        unpack(lambda w: lightglue_released_input(w.extractor)),
+        model=image_extractor("{extractor}"),
+        student=student("{extractor}", "{student}"),
+    output:
+        matcher=matcher("{extractor}", "ours-{student}", "released"),
+        run_id=f"{matcher('{extractor}', 'ours-{student}', 'released')}.run_id",
+    params:
+        cfg=lambda w: params_json_of(),
+        official=lambda w: shlex.quote(lightglue_official(w.extractor)),
+    log:
+        "logs/lightglue/{extractor}_ours-{student}_released.log",
+    benchmark:
+        "logs/bench/lightglue_{extractor}_ours-{student}_released.tsv"
+    threads: 1
+    shell:
+        "einexus --threads {threads} lightglue-released --params {params.cfg:q} --method ours"
+        " --official {params.official} --extractor-file {input.model} --student {input.student:q}"
+        " --out {output.matcher:q} --run-id {output.run_id:q} &> {log:q}"
+
+
 rule rpe_lightglue_reference:
     input:
         model=image_extractor("{extractor}"),
@@ -104,6 +149,8 @@ rule rpe_lightglue_reference:
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
         **eval_outputs("rpe", "image-image_lg-{init}"),
+    wildcard_constraints:
+        init=r"scratch|finetune|released",
     params:
         cfg=lambda w: params_json("evaluation"),
         infer_dt_ms=RPE_DT_MS,
@@ -129,6 +176,8 @@ rule rpe_lightglue_ours:
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
         **eval_outputs("rpe", "ours-{student}_lg-{init}"),
+    wildcard_constraints:
+        init=r"scratch|finetune|released",
     params:
         cfg=lambda w: params_json("evaluation"),
         infer_dt_ms=RPE_DT_MS,

@@ -53,7 +53,7 @@ NOT_RUN = {
         "a path, or download with internet)"
         for e in EXTRACTORS
         for b in SKIPPED_BASELINES
-        for m in ["MNN", "LG (f.s.)", "LG (f.t.)"][: 1 + len(image_image_matcher_slugs(e))]
+        for m in map(matcher_label, ["mnn", *image_image_matcher_slugs(e)])
     ],
     "table_ec_rpe": [
         f"{e}|{BASELINE_DISPLAY_NAMES[b]}|MNN|no {BASELINE_DISPLAY_NAMES[b]} weights offline (baselines.weights.{b}: "
