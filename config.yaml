@@ -222,8 +222,11 @@ lfd:
   student:
     # random: the authors' VGG student from scratch (the widths below); teacher: a copy of the teacher
     # (SuperPoint's VGG, SiLK's VGG, DISK's U-Net) whose input conv reads the bins (models/student_init.py).
-    # One value for all extractors, or one per extractor.
-    init: random
+    # One value for all extractors, or one per extractor. Chosen per extractor on the validation frames and
+    # 60 validation pairs of the training sequences (never the test pairs); DISK: random 0.097 / 70.1 deg
+    # (Repeatability@1 / VDA@1), teacher 0.175 / 55.7 deg. SuperPoint: random 0.208 / 34.3 deg, teacher
+    # 0.208 / 39.8 deg (validation MNN AUC@20 3.9 and 3.1, Image-Image 5.9): no gain, so the authors'.
+    init: {superpoint: random, silk: random, disk: teacher}
     # A teacher-initialised student's learning rate: it starts where its teacher is, and lfd.lr (the
     # paper's, for a net from scratch) moves it away (DISK on 60 validation pairs of the training sequences,
     # MNN AUC@20: step 0 7.5, 240 steps at 1e-3 5.0, at 1e-4 11.3).
@@ -434,6 +437,7 @@ presets:
       checkpoint_every: 500
       curve: {every: 12500, num_pairs: 600}   # step 0 and every 12500 of the 125000 steps
       student:
+        init: random   # the authors' students, from scratch
         full_resolution: {stage_channels: [64, 64, 128], detector_channels: 256}
     lightglue: {k: 1024, num_pairs: 20000, val_pairs: 200, frame_stride: 1, steps: 125000, batch: 8,
                 checkpoint_every: 2500, val_every: 2500,   # 50 epochs of 20000 pairs at batch 8
