@@ -223,10 +223,11 @@ lfd:
     # random: the authors' VGG student from scratch (the widths below); teacher: a copy of the teacher
     # (SuperPoint's VGG, SiLK's VGG, DISK's U-Net) whose input conv reads the bins (models/student_init.py).
     # One value for all extractors, or one per extractor. Chosen per extractor on the validation frames and
-    # 60 validation pairs of the training sequences (never the test pairs); DISK: random 0.097 / 70.1 deg
-    # (Repeatability@1 / VDA@1), teacher 0.175 / 55.7 deg. SuperPoint: random 0.208 / 34.3 deg, teacher
-    # 0.208 / 39.8 deg (validation MNN AUC@20 3.9 and 3.1, Image-Image 5.9): no gain, so the authors'.
-    init: {superpoint: random, silk: random, disk: teacher}
+    # 60 validation pairs of the training sequences (never the test pairs), Repeatability@1 / VDA@1 first:
+    # DISK random 0.097 / 70.1 deg, teacher 0.175 / 55.7 deg (MNN AUC@20 11.3, Image-Image 27.2);
+    # SiLK random 0.194 / 47.0 deg, teacher 0.209 / 40.6 deg (AUC@20 1.0 and 1.6, Image-Image 19.0);
+    # SuperPoint random 0.208 / 34.3 deg, teacher 0.208 / 39.8 deg (AUC@20 3.9 and 3.1, Image-Image 5.9).
+    init: {superpoint: random, silk: teacher, disk: teacher}
     # A teacher-initialised student's learning rate: it starts where its teacher is, and lfd.lr (the
     # paper's, for a net from scratch) moves it away (DISK on 60 validation pairs of the training sequences,
     # MNN AUC@20: step 0 7.5, 240 steps at 1e-3 5.0, at 1e-4 11.3).
