@@ -9,7 +9,7 @@ import torch
 
 mlflow = pytest.importorskip("mlflow")
 
-from tiny_sequences import write_tiny_pairs, write_tiny_sequence  # noqa: E402
+from tiny_sequences import tiny_lfd_section, write_tiny_pairs, write_tiny_sequence  # noqa: E402
 
 from einexus import tracking  # noqa: E402
 from einexus.errors import EinexusError  # noqa: E402
@@ -28,41 +28,14 @@ INFER_DT_MS = 100
 
 
 def params() -> dict:
+    lfd = tiny_lfd_section(epochs=1)
+    lfd["student"]["dilations"] = {}
+    lfd["ablations"].update(losses=[], dt_ms=[200])
+    lfd["curve"] = {"every": EVERY, "num_pairs": 20}  # more than the 12 test pairs: all of them
     return {
         "seed": 0,
         "einexus_version": "test",
-        "lfd": {
-            "representation": "voxel",
-            "num_bins": 3,
-            "dt_ms": 200,
-            "losses": "feats+score+desc",
-            "crop": {"pooled": 24, "full_resolution": 16},
-            "views": {"pooled": 24, "full_resolution": 12},
-            "rotation_deg": 10,
-            "flips": True,
-            "frame_teacher": {},
-            "val_frames_per_sequence": 1,
-            "teacher_batch": 8,
-            "epochs": 1,
-            "batch": 4,
-            "lr": 1e-3,
-            "weight_decay": 1e-2,
-            "checkpoint_every": 2,
-            "student": {
-                "init": "random",
-                "finetune_lr": 1e-4,
-                "pooled": {"stage_channels": [8, 8, 16], "detector_channels": 16},
-                "full_resolution": {"stage_channels": [4, 4, 8], "detector_channels": 8},
-                "dilations": {},
-            },
-            "ablations": {
-                "extractor": "superpoint",
-                "representations": ["voxel"],
-                "losses": [],
-                "dt_ms": [200],
-            },
-            "curve": {"every": EVERY, "num_pairs": 20},  # more than the 12 test pairs: all of them
-        },
+        "lfd": lfd,
         "evaluation": {
             "k": 32,
             "border": 4,

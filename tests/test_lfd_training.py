@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from tiny_sequences import write_tiny_sequence
+from tiny_sequences import tiny_lfd_section, write_tiny_sequence
 
 from einexus import tracking
 from einexus.errors import EinexusError
@@ -26,37 +26,7 @@ def lfd_params(epochs: int = 2) -> dict:
     return {
         "seed": 0,
         "einexus_version": "test",
-        "lfd": {
-            "representation": "voxel",
-            "num_bins": 3,
-            "dt_ms": 200,
-            "losses": "feats+score+desc",
-            "crop": {"pooled": 24, "full_resolution": 16},
-            "views": {"pooled": 24, "full_resolution": 12},
-            "rotation_deg": 10,
-            "flips": True,
-            "frame_teacher": {},
-            "val_frames_per_sequence": 1,
-            "teacher_batch": 8,
-            "epochs": epochs,
-            "batch": 4,
-            "lr": 1e-3,
-            "weight_decay": 1e-2,
-            "checkpoint_every": 2,
-            "student": {
-                "init": "random",
-                "finetune_lr": 1e-4,
-                "pooled": {"stage_channels": [8, 8, 16], "detector_channels": 16},
-                "full_resolution": {"stage_channels": [4, 4, 8], "detector_channels": 8},
-                "dilations": {"disk": [[1, 1], [1, 1], [2, 4], [8, 2]]},
-            },
-            "ablations": {
-                "extractor": "superpoint",
-                "representations": ["voxel"],
-                "losses": ["feats+score+desc"],
-                "dt_ms": [100, 200],
-            },
-        },
+        "lfd": tiny_lfd_section(epochs),
         "evaluation": {"k": 32, "border": 4, "nms_radius": 4, "event_mask_quirk": False},
     }
 

@@ -137,3 +137,38 @@ def write_mvsec_like(rectified: Path, raw_gt: Path, name: str, num_raw: int, fir
         w.append_events(np.zeros(1, np.float32), np.zeros(1, np.float32), kept[:1], np.ones(1, np.int8))
         n = len(kept)
         w.finish(np.zeros((n, 6, 8), np.uint8), kept + 0.01, np.full((n, 6, 8), 4.0), kept, T_w_c, pose_t)
+
+
+def tiny_lfd_section(epochs: int = 2) -> dict:
+    """The ``lfd`` config section of the distillation tests: tiny crops, views and widths."""
+    return {
+        "representation": "voxel",
+        "num_bins": 3,
+        "dt_ms": 200,
+        "losses": "feats+score+desc",
+        "crop": {"pooled": 24, "full_resolution": 16},
+        "views": {"pooled": 24, "full_resolution": 12},
+        "rotation_deg": 10,
+        "flips": True,
+        "frame_teacher": {},
+        "val_frames_per_sequence": 1,
+        "teacher_batch": 8,
+        "epochs": epochs,
+        "batch": 4,
+        "lr": 1e-3,
+        "weight_decay": 1e-2,
+        "checkpoint_every": 2,
+        "student": {
+            "init": "random",
+            "finetune_lr": 1e-4,
+            "pooled": {"stage_channels": [8, 8, 16], "detector_channels": 16},
+            "full_resolution": {"stage_channels": [4, 4, 8], "detector_channels": 8},
+            "dilations": {"disk": [[1, 1], [1, 1], [2, 4], [8, 2]]},
+        },
+        "ablations": {
+            "extractor": "superpoint",
+            "representations": ["voxel"],
+            "losses": ["feats+score+desc"],
+            "dt_ms": [100, 200],
+        },
+    }
