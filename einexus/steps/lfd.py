@@ -8,6 +8,7 @@ from pathlib import Path
 import torch
 
 from einexus.errors import EinexusError
+from einexus.models.checkpoints import ImageExtractor
 from einexus.models.event_extractor import DETECTOR_CHANNELS, NO_DILATION, STAGE_CHANNELS, EventExtractor
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_init import student_init, teacher_student
@@ -26,6 +27,39 @@ StudentMeasure = Callable[[int, Student, StudentInfo, dict[str, float]], dict[st
 def _kind(stride: int) -> str:
     """Pooled (SuperPoint-like) and full-resolution (SiLK-, DISK-like) students differ in cost ~10x."""
     return "pooled" if stride > 1 else "full_resolution"
+
+
+def _new_student(teacher: ImageExtractor, name: str, lfd: dict, init: str) -> tuple[Student, dict, str]:
+    """The untrained student of ``init``, the architecture fields of its ``StudentInfo``, and its label's
+    word on where it started ("" for the authors' from scratch)."""
+    if init == "teacher":
+        fields = {
+            "feat_channels": teacher.feature_channels,
+            "detector_channels": DETECTOR_CHANNELS,  # not read: the teacher's own heads
+            "stage_channels": STAGE_CHANNELS,
+            "dilations": NO_DILATION,
+        }
+        return teacher_student(teacher, lfd["num_bins"]), fields, " from the teacher's weights"
+    widths = lfd["student"][_kind(teacher.stride)]
+    student = EventExtractor.for_teacher(
+        teacher,
+        lfd["num_bins"],
+        stage_channels=tuple(widths["stage_channels"]),
+        detector_channels=widths["detector_channels"],
+        dilations=lfd["student"]["dilations"].get(name),  # extractors not listed: no dilation
+    )
+    fields = {
+        "feat_channels": student.feat_channels,
+        "detector_channels": student.detector_channels,
+        "stage_channels": student.stage_channels,
+        "dilations": student.dilations,
+    }
+    return student, fields, ""
+
+
+def _dilated(architecture: dict) -> str:
+    dilations = architecture["dilations"]
+    return "" if dilations == NO_DILATION else f", dilations {list(map(list, dilations))}"
 
 
 def _max_dt_s(lfd: dict) -> float:
@@ -87,7 +121,6 @@ def lfd_step(
             f"({teacher.weights_source}); rebuild the cache"
         )
     lfd, ev = params["lfd"], params["evaluation"]
-    student_cfg = lfd["student"][_kind(teacher.stride)]
     event_input = EventInput(representation, lfd["num_bins"], dt_ms, ev["event_mask_quirk"])
     init = student_init(lfd["student"]["init"], name)
     train = TrainParams(
@@ -104,36 +137,11 @@ def lfd_step(
     seed = params["seed"]
     torch.manual_seed(seed)  # the same initial student for every ablation of one extractor
     steps = train.epochs * (cache.num_views // train.batch)
-    if init == "teacher":
-        student: Student = teacher_student(teacher, lfd["num_bins"])
-        architecture: dict = {
-            "feat_channels": teacher.feature_channels,
-            "detector_channels": DETECTOR_CHANNELS,  # not read: the teacher's own heads
-            "stage_channels": STAGE_CHANNELS,
-            "dilations": NO_DILATION,
-        }
-        origin = f"trained:einexus LFD from the teacher's weights, {steps} steps, seed {seed}"
-    else:
-        student = EventExtractor.for_teacher(
-            teacher,
-            lfd["num_bins"],
-            stage_channels=tuple(student_cfg["stage_channels"]),
-            detector_channels=student_cfg["detector_channels"],
-            dilations=lfd["student"]["dilations"].get(name),  # extractors not listed: no dilation
-        )
-        architecture = {
-            "feat_channels": student.feat_channels,
-            "detector_channels": student.detector_channels,
-            "stage_channels": student.stage_channels,
-            "dilations": student.dilations,
-        }
-        dilations = student.dilations
-        dilated = "" if dilations == NO_DILATION else f", dilations {list(map(list, dilations))}"
-        origin = f"trained:einexus LFD, {steps} steps, seed {seed}{dilated}"
+    student, architecture, start = _new_student(teacher, name, lfd, init)
     info = StudentInfo(
         extractor=name,
         teacher_source=teacher.weights_source,
-        student_source=origin,
+        student_source=f"trained:einexus LFD{start}, {steps} steps, seed {seed}{_dilated(architecture)}",
         representation=representation,
         num_bins=lfd["num_bins"],
         dt_ms=dt_ms,
