@@ -111,6 +111,20 @@ def teacher_cache_params_json(view=CFG):
     return params_json("lfd", "evaluation", view={**view, "lfd": lfd})
 
 
+# results/figure_lfd_steps (lfd_curve.smk). What a curve job reads: the keys lfd_step trains with (the
+# views come in as the teacher cache), the curve and the evaluation; not the ablations, nor the cache's keys.
+LFD_CURVE_PARAMS = [
+    *(f"lfd.{k}" for k in ("representation", "num_bins", "dt_ms", "losses", "epochs", "batch", "lr")),
+    *(f"lfd.{k}" for k in ("weight_decay", "checkpoint_every", "student", "curve")),
+    "evaluation",
+]
+LFD_CURVE_INITS = ["random", "teacher"]
+
+
+def lfd_curve_csv(extractor, init):
+    return f"results/lfd_steps/{extractor}_{init}.csv"
+
+
 def params_json_of(*paths):
     """Like params_json, with only the dotted config paths named ("ec.synthetic"), so that a change to an
     unrelated key of the same section reruns nothing."""

@@ -2,19 +2,6 @@
 # validation and its test RPE AUC@20 (MNN, lfd.curve.num_pairs pairs) at step 0 and every lfd.curve.every
 # steps; one job per {extractor, init}, then one that gathers and draws them (einexus/steps/lfd_curve.py).
 
-# What a curve job reads: the keys lfd_step trains with (the views come in as the teacher cache), the curve
-# and the evaluation; not the ablations, nor the cache's own keys.
-LFD_CURVE_PARAMS = [
-    *(f"lfd.{k}" for k in ("representation", "num_bins", "dt_ms", "losses", "epochs", "batch", "lr")),
-    *(f"lfd.{k}" for k in ("weight_decay", "checkpoint_every", "student", "curve")),
-    "evaluation",
-]
-LFD_CURVE_INITS = ["random", "teacher"]
-
-
-def lfd_curve_csv(extractor, init):
-    return f"results/lfd_steps/{extractor}_{init}.csv"
-
 
 rule lfd_curve:
     input:
