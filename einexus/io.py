@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import glob
 import io
+import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -148,3 +149,14 @@ def write_csv_and_runs(df: pd.DataFrame, keys: list[str], path: str | Path, runs
     table = df.drop(columns="run_id")
     write_csv(table, path)
     return table
+
+
+def read_curve_points(path: str | Path) -> dict[int, dict[str, float]]:
+    """A steps curve's points so far (``{step: metrics}``), kept beside its checkpoint; none yet: {}."""
+    path = Path(path)
+    return {int(k): v for k, v in json.loads(path.read_text()).items()} if path.is_file() else {}
+
+
+def write_curve_points(points: dict[int, dict[str, float]], path: str | Path) -> None:
+    """Keep a steps curve's points atomically, so that a resumed job measures only the steps it lacks."""
+    write_text_atomic(path, json.dumps({str(k): v for k, v in sorted(points.items())}))

@@ -22,7 +22,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
-import json
 from pathlib import Path
 
 import pandas as pd
@@ -30,7 +29,7 @@ import pandas as pd
 from einexus.data.sequence import Sequence
 from einexus.errors import EinexusError
 from einexus.evaluate.summary import summarize
-from einexus.io import atomic_path, write_csv
+from einexus.io import read_curve_points, write_csv, write_curve_points
 from einexus.models.student_init import STUDENT_INITS, student_init
 from einexus.models.student_io import load_student
 from einexus.provenance import provenance
@@ -71,15 +70,6 @@ def subset_auc(ev: Evaluator, pairs: pd.DataFrame, seqs: dict[str, Sequence], co
     return float(summarize(items, "rpe", {}, count_failures).iloc[0][AUC])
 
 
-def _read_points(path: Path) -> dict[int, dict[str, float]]:
-    return {int(k): v for k, v in json.loads(path.read_text()).items()} if path.is_file() else {}
-
-
-def _write_points(points: dict[int, dict[str, float]], path: Path) -> None:
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(json.dumps({str(k): v for k, v in sorted(points.items())}))
-
-
 def lfd_curve_step(
     params: dict,
     init: str,
@@ -113,13 +103,13 @@ def lfd_curve_step(
             IMAGE_IMAGE: subset_auc(dataclasses.replace(ev, method=IMAGE_IMAGE), pairs, seqs, count_failures),
             TEACHER_ON_EVENTS: subset_auc(ev, pairs, seqs, count_failures),
         }
-        points = _read_points(points_file)
+        points = read_curve_points(points_file)
 
         def measure(step: int, student, info, validation: dict[str, float]) -> dict[str, float]:
             ours = dataclasses.replace(ev, method=OURS, student=student, info=info)
             auc = subset_auc(ours, pairs, seqs, count_failures)
             points[step] = {**{k: validation.get(k) for k in VALIDATION}, AUC: auc}
-            _write_points(points, points_file)
+            write_curve_points(points, points_file)
             lines = (
                 {f"test_{AUC}_{REFERENCE_METRICS[m]}": v for m, v in references.items()} if step == 0 else {}
             )

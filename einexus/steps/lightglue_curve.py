@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import json
 from pathlib import Path
 
 import pandas as pd
@@ -23,7 +22,7 @@ import pandas as pd
 from einexus.benchmark import pair_pose
 from einexus.evaluate import pose
 from einexus.evaluate.summary import summarize
-from einexus.io import atomic_path, write_csv
+from einexus.io import read_curve_points, write_csv, write_curve_points
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import INITS
 from einexus.report.figure_lightglue_steps import plot_curve
@@ -53,15 +52,6 @@ class CurvePairs:
             for f0, f1, n_events, T, K in self.items
         ]
         return float(summarize(pd.DataFrame(rows), "rpe", {}, self.count_failures).iloc[0]["rpe_auc@20"])
-
-
-def _read_points(path: Path) -> dict[int, dict[str, float]]:
-    return {int(k): v for k, v in json.loads(path.read_text()).items()} if path.is_file() else {}
-
-
-def _write_points(points: dict[int, dict[str, float]], path: Path) -> None:
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(json.dumps({str(k): v for k, v in sorted(points.items())}))
 
 
 def lightglue_curve_step(
@@ -98,13 +88,13 @@ def lightglue_curve_step(
             ev, evenly(table, int(curve["num_pairs"])), seqs, params["evaluation"]["count_failures"]
         )
         size = image_size_of(seqs)
-        points = _read_points(points_file)
+        points = read_curve_points(points_file)
         mnn = test.auc(ev.matcher)
 
         def on_validate(step: int, model, validation: dict[str, float]) -> dict[str, float]:
             auc = test.auc(LightGlueMatcher(model, INITS[init], size))
             points[step] = {"rpe_auc@20": auc, **{k: validation[k] for k in VALIDATION}}
-            _write_points(points, points_file)
+            write_curve_points(points, points_file)
             return {"test_rpe_auc@20": auc, "test_rpe_auc@20_mnn": mnn}
 
         lightglue_step(
