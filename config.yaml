@@ -1,5 +1,6 @@
 # einexus configuration: validated against workflow/schemas/config.schema.yaml on every Snakemake run.
-# `preset` picks the scale; the matching entry of `presets` overrides the base values below.
+# `preset` picks the scale; the matching entry of `presets` overrides the base values below, and the command
+# line (--config, --configfile) overrides both, at any depth.
 #   smoke: tests and CI, minutes.   quick: the CPU default.   paper: the paper's sizes, for a GPU.
 # Change it on the command line: snakemake --cores 2 --config preset=smoke -- <target>
 preset: quick

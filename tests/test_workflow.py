@@ -6,6 +6,7 @@ import functools
 import http.server
 import json
 import os
+import re
 import shutil
 import sqlite3
 import subprocess
@@ -342,6 +343,20 @@ def test_another_baselines_weights_source_retrains_no_other_baseline(smoke_run, 
     assert "train_reconstruction" not in planned, planned
     firenet_reconstructions = 1 if "download_firenet" in planned else 0  # smoke: one test sequence
     assert planned.get("reconstruct", 0) == firenet_reconstructions, planned
+
+
+def test_one_extractors_weights_rerun_that_extractors_chain_alone(smoke_run, tmp_path):
+    """Each image extractor's job reads its own entry of ``extractors``: official weights for SuperPoint
+    replan SuperPoint's jobs and the tables, and no job of SiLK or DISK."""
+    weights = tmp_path / "superpoint_v1.pth"
+    weights.write_bytes(b"stands in: a dry run loads nothing")
+    override = (f"extractors={{superpoint: {{weights: {weights}}}}}",)
+    proc = run_snakemake(smoke_run, "results/table_rpe.csv", flags=("-n",), config=override)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    planned = _planned_jobs(proc)
+    assert planned.get("image_extractor") == 1 and planned.get("lfd", 0) >= 1, planned
+    extractors = set(re.findall(r"wildcards: .*?extractor=([a-z]+)", proc.stdout + proc.stderr))
+    assert extractors == {"superpoint"}, extractors
 
 
 def test_the_lightglue_figures_settings_retrain_no_matcher(smoke_run, tmp_path):

@@ -7,13 +7,18 @@ import sys
 from pathlib import Path
 
 from einexus import __version__
-from einexus.config import ec_view, resolve
+from einexus.config import check_weight_files, ec_view, resolve
 from einexus.errors import ConfigError
 from einexus.names import BASELINE_DISPLAY_NAMES, EC_TEXT_FILES, EXTRACTORS, TRAINABLE_BASELINES, scene_of
 from einexus.names import LIGHTGLUE_INITS
 
 try:
-    CFG = resolve(config, Path(workflow.current_basedir).parent / "schemas" / "config.schema.yaml")
+    CFG = resolve(
+        config,
+        Path(workflow.current_basedir).parent / "schemas" / "config.schema.yaml",
+        overrides=workflow.config_settings.overwrite_config,
+    )
+    check_weight_files(CFG)
 except ConfigError as err:
     raise SystemExit(f"einexus: {err}")
 
@@ -142,6 +147,17 @@ def official_weights(extractor):
     """The user's official weights file for ``extractor`` (an input, so a new file reruns), or none."""
     weights = CFG["extractors"][extractor]["weights"]
     return [weights] if weights else []
+
+
+def extractor_params_json(extractor):
+    """The ``extractors`` slice of one image extractor's job: its own weights (and training, when it trains
+    here) beside the shared settings, so that another extractor's change reruns none of its chain."""
+    section = CFG["extractors"]
+    own = {k: v for k, v in section.items() if k not in EXTRACTORS and k != "training"}
+    own[extractor] = section[extractor]
+    if section[extractor]["weights"] is None and extractor in section["training"]:
+        own["training"] = {k: v for k, v in section["training"].items() if k not in EXTRACTORS or k == extractor}
+    return params_json("extractors", view={**CFG, "extractors": own})
 
 
 def image_extractor(extractor):

@@ -11,7 +11,7 @@ rule image_extractor:
         report="results/extractors/{extractor}_homography.csv",
         run_id="models/image/{extractor}.pt.run_id",
     params:
-        cfg=lambda w: params_json("extractors"),
+        cfg=lambda w: extractor_params_json(w.extractor),
         checkpoint="models/image/{extractor}.ckpt",
     log:
         "logs/extractors/image_extractor_{extractor}.log",

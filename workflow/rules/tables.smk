@@ -125,7 +125,7 @@ rule table_inference_time:
         markdown="results/table_inference_time.md",
         run_id="results/table_inference_time.csv.run_id",
     params:
-        cfg=lambda w: params_json("evaluation", "extractors", "inference_time", "baselines"),
+        cfg=lambda w: params_json_of("evaluation", "extractors.device", "inference_time", "baselines"),
         baselines=" ".join(RUN_BASELINES),
     log:
         "logs/tables/table_inference_time.log",
