@@ -1,13 +1,22 @@
 # einexus: the EI-Nexus reproducibility workflow. Rules live in workflow/rules/, one file per stage; each
 # calls one `einexus` subcommand. The main target:  snakemake --cores 2 results/table_rpe.csv
+import sys
+
 from snakemake.utils import min_version
 
+from einexus.job_errors import failure_report
+from einexus.run_lock import clear_stale_lock, record_owner, release_owner
 from einexus.worker import start_worker, stop_worker
 
 min_version("9.0")
 
 
 configfile: "config.yaml"
+
+
+# A run killed with SIGKILL left its lock: the same command continues it (einexus.run_lock).
+if workflow.local_exec and (cleared := clear_stale_lock()):
+    print(cleared, file=sys.stderr)
 
 
 include: "workflow/rules/common.smk"
@@ -33,14 +42,20 @@ onstart:
     # those that start before it is ready run on their own
     if CFG["execution"]["worker"] and workflow.local_exec:
         start_worker("logs/worker.log")
+    record_owner()
 
 
 onsuccess:
     stop_worker()
+    release_owner()
 
 
 onerror:
     stop_worker()
+    release_owner()
+    # the failed jobs' own one-line errors, last on the console (einexus.job_errors)
+    for line in failure_report(log if isinstance(log, list) else [log]):
+        print(line, file=sys.stderr)
 
 
 rule all:

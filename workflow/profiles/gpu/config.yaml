@@ -11,5 +11,4 @@ resources:
 set-resources:
   image_extractor: {gpu: 1}
   table_inference_time: {gpu: 1}
-rerun-incomplete: true
 printshellcmds: true

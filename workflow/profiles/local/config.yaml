@@ -1,4 +1,3 @@
 # One machine, two cores (the README's commands): .venv/bin/snakemake --profile workflow/profiles/local
 cores: 2
-rerun-incomplete: true
 printshellcmds: true

@@ -12,7 +12,6 @@ executor: slurm
 jobs: 50
 # Outputs written on a compute node can take a while to show on the login node.
 latency-wait: 60
-rerun-incomplete: true
 printshellcmds: true
 # Poll squeue rather than sacct: sacct needs the accounting database (slurmdbd), which many clusters do
 # not run, and without it every poll fails and the run hangs. squeue lists a finished job only for
