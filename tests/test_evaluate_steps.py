@@ -5,26 +5,24 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
+import mlflow
 import numpy as np
 import pandas as pd
 import pytest
 import torch
+from tiny_sequences import EVENTS_FROM, FRAME_T, save_tiny_models, write_tiny_pairs, write_tiny_sequence
 
-mlflow = pytest.importorskip("mlflow")
-
-from tiny_sequences import EVENTS_FROM, FRAME_T, save_tiny_models, write_tiny_pairs, write_tiny_sequence  # noqa: E402
-
-from einexus import tracking  # noqa: E402
-from einexus.data.reconstructed import Reconstruction  # noqa: E402
-from einexus.data.sequence import Sequence  # noqa: E402
-from einexus.errors import DataError, EinexusError  # noqa: E402
-from einexus.evaluate import image_store, pose, similarity  # noqa: E402
-from einexus.evaluate.summary import SUMMARY_COLUMNS  # noqa: E402
-from einexus.features import DetectionConfig  # noqa: E402
-from einexus.models.reconstruction import build_reconstructor, save_reconstructor  # noqa: E402
-from einexus.models.registry import new_image_extractor, save_image_extractor  # noqa: E402
-from einexus.steps import evaluate as steps  # noqa: E402
-from einexus.steps import reconstruction  # noqa: E402
+from einexus import tracking
+from einexus.data.reconstructed import Reconstruction
+from einexus.data.sequence import Sequence
+from einexus.errors import DataError, EinexusError
+from einexus.evaluate import image_store, pose, similarity
+from einexus.evaluate.summary import SUMMARY_COLUMNS
+from einexus.features import DetectionConfig
+from einexus.models.reconstruction import build_reconstructor, save_reconstructor
+from einexus.models.registry import new_image_extractor, save_image_extractor
+from einexus.steps import evaluate as steps
+from einexus.steps import reconstruction
 
 torch.set_num_threads(1)
 

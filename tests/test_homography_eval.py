@@ -13,7 +13,7 @@ import torch
 from einexus.data.sequence import SequenceWriter
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate import homography as hg
-from einexus.models.registry import load_image_extractor, load_official
+from einexus.models.registry import load_image_extractor
 from einexus.train.homographies import ViewPair
 from einexus.train.image_extractor import initial_model
 
@@ -185,7 +185,8 @@ TINY_PARAMS = {
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
     """A throw-away MLflow store with the "extractors" experiment, and a tiny sequence file."""
-    mlflow = pytest.importorskip("mlflow")
+    import mlflow
+
     from einexus import tracking
 
     root = tmp_path_factory.mktemp("extractors")
@@ -282,10 +283,6 @@ def test_step_official_weights_errors_are_one_line_and_early(store, tmp_path):
 
 
 def test_step_with_bundled_disk_weights(store):
-    try:
-        load_official("disk", None)
-    except EinexusError as error:
-        pytest.skip(f"bundled DISK weights unavailable: {error}")
     root, _ = store
     params = copy.deepcopy(TINY_PARAMS)
     params["extractors"]["homography_eval"]["random_init"] = False

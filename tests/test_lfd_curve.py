@@ -2,24 +2,22 @@
 
 from __future__ import annotations
 
+import mlflow
 import numpy as np
 import pandas as pd
 import pytest
 import torch
+from tiny_sequences import tiny_lfd_section, write_tiny_pairs, write_tiny_sequence
 
-mlflow = pytest.importorskip("mlflow")
-
-from tiny_sequences import tiny_lfd_section, write_tiny_pairs, write_tiny_sequence  # noqa: E402
-
-from einexus import tracking  # noqa: E402
-from einexus.errors import EinexusError  # noqa: E402
-from einexus.models.registry import new_image_extractor, save_image_extractor  # noqa: E402
-from einexus.models.student_io import load_student  # noqa: E402
-from einexus.steps import evaluate as evaluate_steps  # noqa: E402
-from einexus.steps import lfd_curve  # noqa: E402
-from einexus.steps.lfd import lfd_step, teacher_cache_step  # noqa: E402
-from einexus.train import lfd as train_lfd  # noqa: E402
-from einexus.train.lfd import Curve  # noqa: E402
+from einexus import tracking
+from einexus.errors import EinexusError
+from einexus.models.registry import new_image_extractor, save_image_extractor
+from einexus.models.student_io import load_student
+from einexus.steps import evaluate as evaluate_steps
+from einexus.steps import lfd_curve
+from einexus.steps.lfd import lfd_step, teacher_cache_step
+from einexus.train import lfd as train_lfd
+from einexus.train.lfd import Curve
 
 torch.set_num_threads(1)
 

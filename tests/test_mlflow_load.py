@@ -13,11 +13,10 @@ import sqlite3
 from collections import Counter
 from pathlib import Path
 
+import mlflow
 import pytest
 
-mlflow = pytest.importorskip("mlflow")
-
-from einexus import tracking  # noqa: E402
+from einexus import tracking
 
 WORKERS = 4
 RUNS = 5

@@ -9,11 +9,10 @@ import sys
 import time
 from pathlib import Path
 
+import mlflow
 import pytest
 
-mlflow = pytest.importorskip("mlflow")
-
-from einexus import tracking  # noqa: E402
+from einexus import tracking
 
 
 @pytest.fixture(scope="module")
