@@ -228,13 +228,13 @@ def test_step_trains_saves_evaluates_and_logs(store):
     assert {"mma_1px", "mma_3px", "mma_5px", "num_keypoints", "num_matches", "corner_error_median_px"} <= set(
         table
     )
-    assert paths["ckpt"].exists()
+    assert not paths["ckpt"].exists()  # a finished training leaves no checkpoint to resume
     run = client.get_run(paths["run_id"].read_text().strip())
     assert run.info.status == "FINISHED" and run.data.tags["stage"] == "extractors"
     assert run.data.params["weights_source"] == label and run.data.params["training.steps"] == "4"
     assert run.data.metrics["sift/mma_3px"] == pytest.approx(table.loc[2, "mma_3px"])
     assert [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")] == [1, 2, 3, 4]
-    # a rerun resumes the finished checkpoint: no training step, the very same weights
+    # a rerun trains again from the seed, to the very same weights, and leaves no checkpoint either
     again = run_step(root, "trained", "superpoint")
     _, model_again = load_image_extractor(again["pt"])
     assert all(
@@ -242,7 +242,8 @@ def test_step_trains_saves_evaluates_and_logs(store):
         for a, b in zip(model.state_dict().values(), model_again.state_dict().values(), strict=True)
     )
     rerun = client.get_run(again["run_id"].read_text().strip())
-    assert "train/loss" not in rerun.data.metrics
+    assert [m.step for m in client.get_metric_history(rerun.info.run_id, "train/loss")] == [1, 2, 3, 4]
+    assert not again["ckpt"].exists()
 
 
 def test_step_loads_official_weights_without_training(store, tmp_path):
