@@ -30,10 +30,12 @@ from torch import nn
 from einexus.errors import DataError
 from einexus.train.checkpointing import (
     CHECKPOINT_KEYS,
+    ConfigMismatch,
     RngState,
     load_checkpoint,
     resume_or_start,
     save_checkpoint,
+    set_aside,
 )
 
 HERE = Path(__file__).resolve().parent
@@ -323,11 +325,45 @@ def test_config_mismatch_names_the_first_differing_key(tmp_path, change, key):
     model, optimizer, scheduler = build()
     before = {k: v.clone() for k, v in model.state_dict().items()}
     current = {**CONFIG, **change}
-    with pytest.raises(DataError) as caught:
-        resume_or_start(path, model, optimizer, scheduler, current, np.random.default_rng(0))
+    with pytest.raises(ConfigMismatch) as caught:
+        load_checkpoint(path, model, optimizer, scheduler, np.random.default_rng(0), config=current)
     message = str(caught.value)
     assert f"different config: key '{key}'" in message and str(path) in message and "\n" not in message
+    assert caught.value.key == key
     assert all(torch.equal(v, before[k]) for k, v in model.state_dict().items())  # checked before loading
+
+
+def test_a_checkpoint_of_another_config_is_set_aside_and_training_starts_from_step_0(
+    uninterrupted, tmp_path, caplog
+):
+    stale = saved(tmp_path, {**CONFIG, "optim": {"lr": 1e-2, "weight_decay": 0.05}}, step=14)
+    before = stale.read_bytes()
+    model, _, _ = train(tmp_path)  # resume_or_start under CONFIG
+    moved = tmp_path / f"{CKPT}.stale"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [CKPT, moved.name]
+    assert moved.read_bytes() == before  # renamed whole, not rewritten
+    reference = read(uninterrupted / CKPT)
+    assert read(tmp_path / CKPT)["config"] == CONFIG
+    for key, value in model.state_dict().items():  # 30 steps from the seeded start, not 16 from step 14
+        assert torch.equal(value, reference["model"][key]), key
+    [record] = [r for r in caplog.records if r.name == "einexus.train.checkpointing"]
+    line = record.getMessage()
+    assert record.levelname == "WARNING" and "\n" not in line
+    assert line.startswith(f"{tmp_path / CKPT}: ") and "key 'optim.lr' is 0.01 in the checkpoint" in line
+    assert f"moved to {moved}" in line and "starts from step 0" in line
+
+
+def test_set_aside_never_replaces_an_earlier_stale_checkpoint(tmp_path):
+    path = tmp_path / CKPT
+    for text in ("first", "second", "third"):
+        path.write_text(text)
+        set_aside(path)
+    assert not path.exists()
+    assert [(tmp_path / f"{CKPT}{suffix}").read_text() for suffix in (".stale", ".stale.2", ".stale.3")] == [
+        "first",
+        "second",
+        "third",
+    ]
 
 
 def test_config_comparison_is_yaml_like(tmp_path):

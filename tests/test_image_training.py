@@ -11,7 +11,6 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from einexus.errors import DataError
 from einexus.train import image_extractor as ie
 from einexus.train.homographies import (
     HomographyRanges,
@@ -342,14 +341,19 @@ def test_resume_after_interruption_is_bit_identical(tmp_path, extractor):
     assert not all(torch.equal(a[k], fresh[k]) for k in a)  # it did train
 
 
-def test_resume_with_another_config_is_refused(tmp_path):
+def test_a_checkpoint_of_another_config_is_set_aside_and_training_starts_afresh(tmp_path, caplog):
     ie.train_image_extractor("superpoint", images(), TINY, 0, tmp_path / "ckpt.pt")
-    other = copy.deepcopy(TINY)
-    other["temperature"] = 0.1
-    with pytest.raises(DataError, match="training.temperature"):
-        ie.train_image_extractor("superpoint", images(), other, 0, tmp_path / "ckpt.pt")
-    with pytest.raises(DataError, match="seed"):
-        ie.train_image_extractor("superpoint", images(), TINY, 1, tmp_path / "ckpt.pt")
+    first = (tmp_path / "ckpt.pt").read_bytes()
+    steps = []
+    changed = ie.train_image_extractor(
+        "superpoint", images(), TINY, 1, tmp_path / "ckpt.pt", on_log=lambda s, _: steps.append(s)
+    )
+    assert steps == [1, 2, 3, 4, 5, 6]  # every step trained again, none resumed
+    assert (tmp_path / "ckpt.pt.stale").read_bytes() == first
+    fresh = ie.train_image_extractor("superpoint", images(), TINY, 1, tmp_path / "fresh.pt")
+    a, b = changed.state_dict(), fresh.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert "key 'seed' is 0 in the checkpoint, 1 in this run" in caplog.text
 
 
 def test_untrainable_and_bad_crop_are_one_line_errors(tmp_path):

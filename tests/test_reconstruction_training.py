@@ -10,7 +10,7 @@ import torch
 from tiny_sequences import H, W, write_tiny_sequence
 
 from einexus.data.sequence import Sequence
-from einexus.errors import DataError, EinexusError
+from einexus.errors import EinexusError
 from einexus.models.reconstruction import build_reconstructor
 from einexus.reconstruct import sequence_events, sequence_voxels
 from einexus.train.reconstruction import (
@@ -114,18 +114,13 @@ def test_a_resumed_run_ends_with_the_uninterrupted_weights(sequences, tmp_path):
     assert resumed_log == straight_log
     for key, value in straight.state_dict().items():
         assert torch.equal(resumed.state_dict()[key], value), key
-    with pytest.raises(
-        DataError, match="b.pt: checkpoint was written for a different config: key 'train.lr'"
-    ):
-        train_reconstructor(
-            resumed,
-            sequences,
-            dataclasses.replace(PARAMS, lr=1e-2),
-            7,
-            tmp_path / "b.pt",
-            {"run": "x"},
-            print,
-        )
+    # another learning rate: the finished checkpoint is set aside and all four steps are trained again
+    finished = (tmp_path / "b.pt").read_bytes()
+    changed_log: list = []
+    other = dataclasses.replace(PARAMS, lr=1e-2)
+    train_reconstructor(resumed, sequences, other, 7, tmp_path / "b.pt", {"run": "x"}, changed_log.extend)
+    assert [s for s, _ in changed_log] == [1, 2, 3, 4]
+    assert (tmp_path / "b.pt.stale").read_bytes() == finished
 
 
 def test_bad_training_inputs_are_one_line(sequences, tmp_path):

@@ -16,6 +16,11 @@ its previous checkpoint; a killed save may leave a hidden ``.<name>.*.tmp`` file
 truncated checkpoint. Loading checks the file before touching the model: an unreadable file, a missing key
 or a checkpoint written for a different config is one ``DataError`` line naming the file and the key.
 
+``resume_or_start`` treats a checkpoint of another config (a changed seed, resolution or learning rate) as
+left over, not as damage: it renames it to ``<name>.stale`` (``.stale.2``, ... if that is taken; never
+replaced, never deleted), logs one warning naming the differing key and the new name, and starts from step
+0. Only a checkpoint of the very same config is resumed, so a resume stays exact.
+
 The loop pattern (``step`` counts completed optimiser steps; the checkpoint's ``step`` is where to resume)::
 
     start = resume_or_start(ckpt, model, optimizer, scheduler, config, rng)
@@ -30,12 +35,13 @@ The checkpoint written at ``step == total`` is the final model file's precursor.
 deterministic kernels: every training function here runs under ``deterministic_algorithms`` (and CUDA also
 needs ``CUBLAS_WORKSPACE_CONFIG=:4096:8``), with the same torch build, device and thread count. CPU results
 depend on ``torch.get_num_threads()`` (a tiny conv net trained with 1 and 2 threads ends differently), so put
-the thread count in ``config`` if a resume may run with other ``--cores``: a mismatch is then refused.
+the thread count in ``config`` if a resume may run with other ``--cores``: a mismatch then starts afresh.
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import os
 import random
@@ -71,6 +77,16 @@ CHECKPOINT_KEYS = (
 RNG_KEYS = ("python", "numpy_legacy", "generator", "torch_cpu", "cuda")
 
 _NDARRAY = "__ndarray_dtype__"  # marks a numpy array stored as {"__ndarray_dtype__": dtype, "values": list}
+
+log = logging.getLogger(__name__)
+
+
+class ConfigMismatch(DataError):
+    """A checkpoint of another config: ``key`` is the first differing dotted key, ``how`` says how."""
+
+    def __init__(self, path: str | Path, key: str, how: str):
+        self.key, self.how = key, how
+        super().__init__(path, f"checkpoint was written for a different config: key '{key}' {how}")
 
 
 # --- RNG state ----------------------------------------------------------------------------------------------
@@ -358,10 +374,11 @@ def load_checkpoint(
     """Load ``path`` into ``model`` (strictly) and, if given, ``optimizer``, ``scheduler`` and ``rng``.
 
     Returns the metadata ``{"epoch", "step", "config", "mlflow_run_id", "extra"}`` (the run id lets the caller
-    reopen its MLflow run). With ``config``, a checkpoint written for a different config is a DataError naming
-    the first differing key, checked before anything is loaded. ``restore_rng=True`` also sets the global RNG
-    streams (Python, numpy, torch, CUDA) to the saved state, as a resume needs; pass ``False`` to load weights
-    for evaluation without touching them. Every failure is one ``DataError`` line naming the file.
+    reopen its MLflow run). With ``config``, a checkpoint written for a different config is a
+    ``ConfigMismatch`` (a DataError) naming the first differing key, checked before anything is loaded.
+    ``restore_rng=True`` also sets the global RNG streams (Python, numpy, torch, CUDA) to the saved state, as
+    a resume needs; pass ``False`` to load weights for evaluation without touching them. Every failure is one
+    ``DataError`` line naming the file.
     """
     path = Path(path)
     ckpt, _ = read_checkpoint(path)  # weights_only=True; missing / truncated / corrupt file -> DataError
@@ -383,12 +400,7 @@ def load_checkpoint(
     if config is not None:
         found = first_config_difference(ckpt["config"], config)
         if found is not None:
-            key, how = found
-            raise DataError(
-                path,
-                f"checkpoint was written for a different config: key '{key}' {how} "
-                "(restore the config, or delete the checkpoint to start over)",
-            )
+            raise ConfigMismatch(path, *found)
     rng_state = RngState.from_dict(ckpt["rng_state"], path) if restore_rng or rng is not None else None
     if rng is not None and rng_state.generator is None:
         raise DataError(path, "key 'rng_state.generator' is empty (saved with rng=None), cannot restore rng")
@@ -430,9 +442,34 @@ def resume_or_start(
 ) -> int:
     """The step to start from: 0 without a checkpoint at ``path``, else restore it all and return its step.
 
-    A checkpoint that exists but cannot be read, or was written for another config, is a DataError, never a
-    silent fresh start. Callers that need the metadata (e.g. ``mlflow_run_id``) call ``load_checkpoint``.
+    A checkpoint written for another config is set aside (``set_aside``, one warning) and the run starts from
+    0, with the model, optimiser and RNGs untouched; one that exists but cannot be read is a DataError, never
+    a silent fresh start. Callers that need the metadata (e.g. ``mlflow_run_id``) call ``load_checkpoint``.
     """
-    if not Path(path).exists():
+    path = Path(path)
+    if not path.exists():
         return 0
-    return load_checkpoint(path, model, optimizer, scheduler, rng, config=config)["step"]
+    try:
+        return load_checkpoint(path, model, optimizer, scheduler, rng, config=config)["step"]
+    except ConfigMismatch as stale:
+        moved = set_aside(path)
+        log.warning(
+            "%s: checkpoint was written for a different config (key '%s' %s); moved to %s, "
+            "training starts from step 0",
+            path, stale.key, stale.how, moved,
+        )  # fmt: skip
+        return 0
+
+
+def set_aside(path: Path) -> Path:
+    """Rename ``path`` to the first free ``<name>.stale``, ``<name>.stale.2``, ...; returns the new path.
+
+    A rename is atomic, and an earlier stale checkpoint is never replaced: it may be the only copy of a long
+    training under a config the user will come back to. One job owns a checkpoint, so the free name it picks
+    cannot be taken before the rename."""
+    target, number = path.with_name(f"{path.name}.stale"), 1
+    while target.exists():
+        number += 1
+        target = path.with_name(f"{path.name}.stale.{number}")
+    os.replace(path, target)
+    return target

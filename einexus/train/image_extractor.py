@@ -53,7 +53,7 @@ Optimisation: AdamW, linear warm-up then cosine decay to zero, batches drawn fro
 ``np.random.Generator``, a checkpoint every ``checkpoint_every`` steps and at the end
 (``checkpointing.save_checkpoint``), so an interrupted run resumes bit-identically. The checkpoint's config
 holds the training config, the seed, the image pool's fingerprint, the device and the thread count, so a
-resume under anything else is refused.
+checkpoint of anything else is set aside and training starts afresh (``checkpointing.resume_or_start``).
 """
 
 from __future__ import annotations
@@ -166,7 +166,7 @@ class TrainingImages:
         return kind[int(rng.integers(len(kind)))]
 
     def fingerprint(self) -> str:
-        """A short hash of every pixel, so that a resume with other images is refused."""
+        """A short hash of every pixel, so that a checkpoint trained on other images is never resumed."""
         digest = hashlib.sha256()
         for kind in (self.photos, self.frames):
             digest.update(str(len(kind)).encode())

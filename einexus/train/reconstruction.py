@@ -146,8 +146,9 @@ def train_reconstructor(
 ) -> dict[str, float]:
     """Run (or resume from ``checkpoint``) the training; returns the last step's losses.
 
-    ``config`` (plain values) is stored in the checkpoint with ``params`` and ``seed``: a resume under another
-    config is refused. Seed torch before building ``model`` for a reproducible initialisation.
+    ``config`` (plain values) is stored in the checkpoint with ``params`` and ``seed``: a checkpoint of
+    another config is set aside and training starts afresh (``checkpointing.resume_or_start``). Seed torch
+    before building ``model`` for a reproducible initialisation.
     """
     _check(sequences, params, model.num_bins)
     optimizer = torch.optim.Adam(model.parameters(), lr=params.lr)
