@@ -235,4 +235,17 @@ def write_pairs(df: pd.DataFrame, path: str | Path, header: dict[str, str]) -> N
 
 
 def read_pairs(path: str | Path) -> pd.DataFrame:
-    return pd.read_csv(path, comment="#")
+    """A pairs file (``write_pairs``); one that holds no pair is a one-line DataError naming it, so that no
+    job evaluates, trains on or draws nothing and reports it as a result (an RPE AUC of 0 over 0 pairs)."""
+    path = Path(path)
+    try:
+        if path.stat().st_size == 0:
+            raise DataError(path, "is empty (0 bytes): not a pairs file")
+        df = pd.read_csv(path, comment="#")
+    except pd.errors.EmptyDataError:
+        raise DataError(path, "holds no pairs and no header line, only comments") from None
+    except (OSError, ValueError) as error:
+        raise DataError(path, f"not a readable pairs file ({type(error).__name__})") from None
+    if df.empty:
+        raise DataError(path, "holds a header line but no pairs")
+    return df

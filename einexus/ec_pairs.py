@@ -7,6 +7,9 @@ candidate pooled over the test sequences. The pose is interpolated at the two fr
 
 EC has no depth, so there is no overlap score (the ``overlap`` column is left empty), no overlap filter and
 no reliability check on ground-truth matches: unlike MVSEC-RPE, a pair may see little of the same scene.
+
+A draw of no pair at all (no sequence has ``offset_min + 1`` usable frames) is an error naming the sequences
+and their counts: an empty pairs file would only fail later, or worse, evaluate to an AUC of 0.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import pandas as pd
 
 from einexus.benchmark import pair_row, pairs_table
 from einexus.data.sequence import Sequence
+from einexus.errors import EinexusError
 from einexus.geometry import relative_pose
 
 
@@ -57,8 +61,15 @@ def ec_pairs(test: list[Sequence], params: ECPairParams, seed: int) -> tuple[pd.
     rng = np.random.default_rng(seed)
     frames = [usable_frames(seq, params.event_dt_s, params.edge_frames) for seq in test]
     pools = [candidates(len(f), params.offset_min, params.offset_max) for f in frames]
-    owner = np.concatenate([np.full(len(p), s) for s, p in enumerate(pools)] or [np.zeros(0, int)])
-    pool = np.concatenate(pools or [np.zeros((0, 2), int)])
+    if not any(len(p) for p in pools):
+        counts = ", ".join(f"{seq.name} {len(f)}" for seq, f in zip(test, frames, strict=True)) or "none"
+        raise EinexusError(
+            f"benchmark.ec: 0 EC-RPE pairs drawn, too few usable frames (inside the poses, "
+            f"{params.event_dt_s} s of events before them, {params.edge_frames} left off at each end; "
+            f"a pair needs {params.offset_min + 1} in one sequence); usable frames: {counts}"
+        )
+    owner = np.concatenate([np.full(len(p), s) for s, p in enumerate(pools)])
+    pool = np.concatenate(pools)
     pick = rng.choice(len(pool), size=min(params.num_pairs, len(pool)), replace=False)
     rows = []
     for k in pick:
@@ -71,9 +82,8 @@ def ec_pairs(test: list[Sequence], params: ECPairParams, seed: int) -> tuple[pd.
     for seq, f in zip(test, frames, strict=True):
         stats[f"usable_frames_{seq.name}"] = len(f)
         stats[f"pairs_{seq.name}"] = int((df["sequence"] == seq.name).sum())
-    if len(df):
-        R = df[["T_0to1_00", "T_0to1_11", "T_0to1_22"]].sum(axis=1).to_numpy()
-        stats["gt_rotation_deg_median"] = float(np.median(np.degrees(np.arccos(np.clip((R - 1) / 2, -1, 1)))))
-        baseline = np.linalg.norm(df[["T_0to1_03", "T_0to1_13", "T_0to1_23"]].to_numpy(), axis=1)
-        stats["gt_baseline_m_median"] = float(np.median(baseline))
+    R = df[["T_0to1_00", "T_0to1_11", "T_0to1_22"]].sum(axis=1).to_numpy()
+    stats["gt_rotation_deg_median"] = float(np.median(np.degrees(np.arccos(np.clip((R - 1) / 2, -1, 1)))))
+    baseline = np.linalg.norm(df[["T_0to1_03", "T_0to1_13", "T_0to1_23"]].to_numpy(), axis=1)
+    stats["gt_baseline_m_median"] = float(np.median(baseline))
     return df, stats

@@ -28,6 +28,7 @@ from einexus.benchmark import (
     write_pairs,
 )
 from einexus.data.sequence import Sequence, SequenceWriter
+from einexus.errors import DataError
 from einexus.geometry import make_pose
 
 W, H = 64, 48
@@ -251,3 +252,25 @@ def test_write_pairs_failure_leaves_no_file(tmp_path):
         write_pairs(Broken(), path, {"seed": "0"})
     assert path.read_text() == "old\n"  # the old file is untouched, not half overwritten
     assert [p.name for p in tmp_path.iterdir()] == ["pairs.csv"]
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        ("", "is empty (0 bytes): not a pairs file"),
+        ("# rule: ec_benchmark\n# seed: 0\n", "holds no pairs and no header line, only comments"),
+        ("# seed: 0\nsequence,view0,view1,event_t,image_t\n", "holds a header line but no pairs"),
+    ],
+    ids=["0 bytes", "comments only", "header only"],
+)
+def test_a_pairs_file_without_pairs_is_one_line_naming_it(tmp_path, text, problem):
+    path = tmp_path / "pairs.csv"
+    path.write_text(text)
+    with pytest.raises(DataError) as caught:
+        read_pairs(path)
+    assert str(caught.value) == f"{path}: {problem}"
+
+
+def test_a_missing_pairs_file_is_one_line_naming_it(tmp_path):
+    with pytest.raises(DataError, match="pairs.csv: not a readable pairs file \\(FileNotFoundError\\)"):
+        read_pairs(tmp_path / "pairs.csv")

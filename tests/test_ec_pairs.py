@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import h5py
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from einexus.benchmark import PAIR_FILE_COLUMNS, pair_pose, read_pairs, write_pairs
 from einexus.data.sequence import Sequence, SequenceWriter
 from einexus.ec_pairs import ECPairParams, candidates, ec_pairs, usable_frames
+from einexus.errors import EinexusError
 from einexus.geometry import relative_pose
 
 N = 120  # frames at 24 Hz from t = 0
@@ -93,3 +96,45 @@ def test_fewer_candidates_than_pairs_gives_every_candidate_once(seqs):
 def test_config_offset_is_half_open():
     cfg = {"num_pairs": 198, "offset": [10, 60], "edge_frames": 100}
     assert ECPairParams.from_config(cfg, 0.04) == ECPairParams()
+
+
+def test_no_pair_to_draw_is_one_line_naming_the_sequences(seqs):
+    # 86 usable frames each before the edges; 38 off each end leaves 10, one short of an offset of 10's 11
+    params = ECPairParams(num_pairs=20, offset_min=10, offset_max=12, edge_frames=38, event_dt_s=0.04)
+    with pytest.raises(EinexusError) as caught:
+        ec_pairs(seqs, params, seed=0)
+    message = str(caught.value)
+    assert "\n" not in message and message.startswith(
+        "benchmark.ec: 0 EC-RPE pairs drawn, too few usable frames"
+    )
+    assert "a pair needs 11 in one sequence" in message
+    assert message.endswith("usable frames: boxes_rotation 10, shapes_6dof 10")
+    one_more = dataclasses.replace(params, edge_frames=37)  # 12 usable frames: pairs again
+    assert len(ec_pairs(seqs, one_more, seed=0)[0]) == 2 * len(candidates(12, 10, 12))
+
+
+@pytest.fixture
+def store(tmp_path, monkeypatch):
+    """An MLflow store of its own; the process's tracking URI is given back afterwards."""
+    mlflow = pytest.importorskip("mlflow")
+    from einexus import tracking
+
+    previous = mlflow.get_tracking_uri()
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    tracking.init_tracking(tmp_path / "artifacts", stages=("benchmark",))
+    yield
+    mlflow.set_tracking_uri(previous)
+
+
+def test_the_ec_benchmark_step_writes_no_pairs_file_when_none_can_be_drawn(seqs, tmp_path, store):
+    from einexus.steps.benchmark import ec_benchmark_step
+
+    params = {
+        "seed": 0,
+        "benchmark": {"ec": {"num_pairs": 20, "offset": [10, 60], "edge_frames": 40}},
+        "ec": {"event_dt_s": 0.04},
+    }
+    out, run_id = tmp_path / "ec_rpe.csv", tmp_path / "ec_rpe.csv.run_id"
+    with pytest.raises(EinexusError, match="0 EC-RPE pairs drawn.*boxes_rotation 6, shapes_6dof 6$"):
+        ec_benchmark_step(params, [s.path for s in seqs], out, run_id)
+    assert not out.exists() and not run_id.exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from pathlib import Path
 
@@ -362,6 +363,16 @@ def test_bad_calls_are_one_line_errors(setup, tmp_path):
         steps.rpe_step(
             params(), "Image-Image", ext, images, None, setup["pairs"], setup["seqs"][:1], 50, *o.values()
         )
+    lines = setup["pairs"].read_text().splitlines(keepends=True)
+    header_only = tmp_path / "header_only.csv"  # the comments and the column names, no pair
+    header_only.write_text("".join(lines[: next(k for k, line in enumerate(lines) if line[0] != "#") + 1]))
+    (tmp_path / "empty.csv").write_bytes(b"")
+    for pairs, problem in (
+        (header_only, "holds a header line but no pairs"),
+        (tmp_path / "empty.csv", "0 bytes"),
+    ):
+        with pytest.raises(DataError, match=f"^{re.escape(str(pairs))}: .*{problem}"):
+            steps.rpe_step(params(), "Image-Image", ext, images, None, pairs, setup["seqs"], 50, *o.values())
     assert not any(p.exists() for p in o.values())
 
 

@@ -359,10 +359,7 @@ def progress_bar(total: int, desc: str) -> tqdm:
 
 def read_rpe_pairs(path: Path, seqs: dict[str, Sequence]) -> pd.DataFrame:
     """The pairs file, checked against the open sequences (one-line DataError naming the file)."""
-    try:
-        df = read_pairs(path)
-    except (OSError, ValueError) as error:
-        raise DataError(path, f"not a readable pairs file ({type(error).__name__})") from None
+    df = read_pairs(path)
     missing = [c for c in PAIR_COLUMNS + POSE_COLUMNS if c not in df.columns]
     if missing:
         raise DataError(path, f"missing column '{missing[0]}'")

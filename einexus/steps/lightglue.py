@@ -43,10 +43,7 @@ RELEASED = "released"  # matcher_io.INITS' key of an official checkpoint evaluat
 
 
 def _selected_pairs(params: dict, pairs_file: Path, sequences: dict[str, Sequence]):
-    try:
-        table = read_pairs(pairs_file)
-    except (OSError, ValueError) as error:
-        raise DataError(pairs_file, f"not a readable pairs file ({type(error).__name__})") from None
+    table = read_pairs(pairs_file)
     lg = params["lightglue"]
     table = table[table["sequence"].astype(str).isin(sequences)]
     return select_training_pairs(table, lg["num_pairs"] + lg["val_pairs"], lg["frame_stride"], params["seed"])
