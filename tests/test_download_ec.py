@@ -52,9 +52,10 @@ def test_a_zipped_sequence_unpacks_into_the_folder_rectification_reads(tmp_path,
     assert "shapes_rotation.zip" in json.loads((tmp_path / "lock.json").read_text())  # pinned
     for name in ("events.txt", "images.txt", "groundtruth.txt", "calib.txt", "images/frame_00000004.png"):
         assert (out / name).read_bytes() == (original / name).read_bytes(), name
-    rectify_ec(out, "shapes_rotation", tmp_path / "seq.h5", Crop(), "real", {})
+    counts = rectify_ec(out, "shapes_rotation", tmp_path / "seq.h5", Crop(), "real", {})
     with Sequence.open(tmp_path / "seq.h5") as seq:
-        assert seq.num_events > 100 and len(seq.image_t) == 8 and np.all(np.isfinite(seq.T_w_c))
+        assert seq.num_events > 100 and np.all(np.isfinite(seq.T_w_c))
+        assert len(seq.image_t) == counts["frames"] == 8 - counts["frames_dropped_outside_events"] >= 6
 
 
 def test_an_archive_without_a_needed_file_is_one_line(tmp_path, monkeypatch):

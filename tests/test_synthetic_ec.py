@@ -69,7 +69,7 @@ def test_undistorted_frames_are_the_pinhole_view_of_the_same_scene(folder, tmp_p
     """Frames come from the distorted pixel grid; undistorting them must give what a pinhole camera with
     the same K sees, which only holds if rendering and undistortion agree on the distortion."""
     out, _ = folder
-    rectify_ec(out, "shapes_rotation", tmp_path / "seq.h5", Crop(), "synthetic", {})
+    counts = rectify_ec(out, "shapes_rotation", tmp_path / "seq.h5", Crop(), "synthetic", {})
     calib = synthetic_ec_calibration(SPEC)
     scene = random_scene(np.random.default_rng([SPEC.seed, 1]), "indoor", SPEC.num_boxes)
     flight = random_flight(
@@ -80,11 +80,15 @@ def test_undistorted_frames_are_the_pinhole_view_of_the_same_scene(folder, tmp_p
     rng = np.random.default_rng(0)  # draws noise of std 0: the reference frames are noise-free
     with Sequence.open(tmp_path / "seq.h5") as seq:
         assert not seq.has_depth and seq.num_events > 500
-        _, files = ec.read_image_list(out / "images.txt")
-        for k in (0, 7, 14):
+        times, files = ec.read_image_list(out / "images.txt")
+        # the frame at t = 0 comes before the first event: dropped, so frame k is not files[k]
+        assert seq.image_t[0] > 0 and counts["frames_dropped_outside_events"] >= 1
+        assert len(seq.image_t) == counts["frames"] == len(times) - counts["frames_dropped_outside_events"]
+        for k in (0, 7, len(seq.image_t) - 1):
             want = to_frame(pinhole.irradiance(seq.image_t[k]), 1.0, SPEC.gamma, 0.0, rng).astype(float)
             undistorted = np.abs(seq.image(k).astype(float) - want)[inner].mean()
-            distorted = np.abs(ec.read_frame(files[k]).astype(float) - want)[inner].mean()
+            raw = files[int(np.flatnonzero(times == seq.image_t[k])[0])]
+            distorted = np.abs(ec.read_frame(raw).astype(float) - want)[inner].mean()
             assert undistorted < 2.5 and undistorted < distorted / 2  # measured: 1.7-1.8 and 4.3-4.9
         np.testing.assert_allclose(seq.pose_at(0.3), flight.pose(np.array([0.3])), atol=1e-6)
 

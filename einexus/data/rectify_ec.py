@@ -5,10 +5,18 @@ EC's ``groundtruth.txt`` is the motion-capture pose of the camera in the world, 
 world), the sequence file's convention. Undistortion keeps the camera frame (no rectifying rotation), so the
 poses are written unchanged, at their own times; readers interpolate them (``Sequence.pose_at``), as they do
 MVSEC's. Crops work as for MVSEC (``rectify.Crop``).
+
+A frame outside the span of the recording's events (first to last event of ``events.txt``) or of its poses
+is dropped: it has no events before it, or only a pose clamped to the trajectory's end, so a pair drawn on
+it has an empty event window or a wrong ground truth. The frames kept are written in order, so frame
+indices count the kept frames only. How many were dropped for each reason (a frame outside both counts for
+both) goes into the file's attributes ``frames_dropped_outside_events`` and ``frames_dropped_outside_poses``,
+the returned counts, and one log line.
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +27,8 @@ from einexus.data.rectify import Crop
 from einexus.data.sequence import SequenceWriter
 from einexus.errors import DataError
 from einexus.io import atomic_h5
+
+log = logging.getLogger(__name__)
 
 
 def _frames(files: list[Path]) -> np.ndarray:
@@ -36,6 +46,10 @@ def _trajectory(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if len(pose_t) < 2 or np.any(np.diff(pose_t) <= 0):
         raise DataError(path, "needs at least 2 poses, at strictly increasing times")
     return pose_t, T_w_c
+
+
+def _span(first: float, last: float) -> str:
+    return f"[{first:.6f}, {last:.6f}] s" if first <= last else "(none)"
 
 
 def rectify_ec(
@@ -73,7 +87,10 @@ def rectify_ec(
     K[0, 2] -= crop.left
     K[1, 2] -= crop.top
 
+    frame_t = image_t[keep_img]
+    outside_poses = (frame_t < pose_t[0]) | (frame_t > pose_t[-1])
     counts = {"events_in": 0, "events_kept": 0}
+    first, last = np.inf, -np.inf  # the recording's event span, before any crop
     attrs = {"dataset": "ec", "sequence": sequence, "source": source, **provenance}
     with atomic_h5(out_path) as out:
         writer = SequenceWriter(out, K, out_w, out_h, attrs)
@@ -90,9 +107,27 @@ def rectify_ec(
                 & (y >= 0)
                 & (y <= out_h - 1)
             )
+            if len(events):
+                first, last = min(first, events.t[0]), events.t[-1]  # read_event_chunks checks the order
             counts["events_in"] += len(events)
             counts["events_kept"] += int(keep.sum())
             writer.append_events(x[keep], y[keep], events.t[keep], events.p[keep])
-        writer.finish(frames, image_t[keep_img], None, None, T_w_c, pose_t)
-    counts.update(frames=len(keep_img), poses=len(pose_t))
+        outside_events = (frame_t < first) | (frame_t > last)
+        inside = ~(outside_events | outside_poses)
+        spans = f"the events {_span(first, last)}", f"the poses {_span(pose_t[0], pose_t[-1])}"
+        if not inside.any():
+            raise DataError(images_txt, f"no frame lies inside both {spans[0]} and {spans[1]}")
+        writer.finish(frames[inside], frame_t[inside], None, None, T_w_c, pose_t)
+        dropped = {
+            "frames_dropped_outside_events": int(outside_events.sum()),
+            "frames_dropped_outside_poses": int(outside_poses.sum()),
+        }
+        out.attrs.update(dropped)
+    if not inside.all():
+        log.warning(
+            "rectify ec %s: dropped %d of %d frames: %d outside %s, %d outside %s",
+            sequence, int((~inside).sum()), len(inside), dropped["frames_dropped_outside_events"], spans[0],
+            dropped["frames_dropped_outside_poses"], spans[1],
+        )  # fmt: skip
+    counts.update(frames=int(inside.sum()), poses=len(pose_t), **dropped)
     return counts
