@@ -274,3 +274,30 @@ def test_a_pairs_file_without_pairs_is_one_line_naming_it(tmp_path, text, proble
 def test_a_missing_pairs_file_is_one_line_naming_it(tmp_path):
     with pytest.raises(DataError, match="pairs.csv: not a readable pairs file \\(FileNotFoundError\\)"):
         read_pairs(tmp_path / "pairs.csv")
+
+
+def test_the_mvsec_benchmark_step_refuses_to_write_zero_pairs(views, tmp_path, monkeypatch):
+    """An overlap range that no candidate reaches: one line saying why, and no pairs file."""
+    import mlflow
+    import yaml
+    from conftest import ROOT
+
+    from einexus import tracking
+    from einexus.errors import EinexusError
+    from einexus.steps.benchmark import mvsec_benchmark_step
+
+    previous = mlflow.get_tracking_uri()
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    tracking.init_tracking(tmp_path / "artifacts", stages=("benchmark",))
+    base = yaml.safe_load((ROOT / "config.yaml").read_text())["benchmark"]["mvsec"]
+    mvsec = {**base, "overlap_min": 0.98, "overlap_max": 0.99, "event_dt_s": EVENT_DT}
+    out = tmp_path / "mvsec_rpe.csv"
+    path = views.seq.path
+    why = r"0 test pairs drawn from translate \(\d+ candidates, 0 in the overlap range"
+    try:
+        with pytest.raises(EinexusError, match=why):
+            mvsec_benchmark_step({"seed": 0, "benchmark": {"mvsec": mvsec}}, [path], [path], out,
+                                 tmp_path / "train.csv", tmp_path / "run_id")  # fmt: skip
+    finally:
+        mlflow.set_tracking_uri(previous)
+    assert not out.exists()

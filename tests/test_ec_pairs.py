@@ -116,7 +116,8 @@ def test_no_pair_to_draw_is_one_line_naming_the_sequences(seqs):
 @pytest.fixture
 def store(tmp_path, monkeypatch):
     """An MLflow store of its own; the process's tracking URI is given back afterwards."""
-    mlflow = pytest.importorskip("mlflow")
+    import mlflow
+
     from einexus import tracking
 
     previous = mlflow.get_tracking_uri()

@@ -58,6 +58,17 @@ def mvsec_benchmark_step(
         else:
             pairs, stats = benchmark_pairs(views(test), pair_params, seed)
         train_df = training_pairs(views(train), pair_params, seed)
+        counts = (
+            f"{stats.get('num_candidates', '?')} candidates, {stats.get('num_in_overlap_range', '?')} in the "
+            f"overlap range, {stats.get('num_reliability_rejected', '?')} rejected by the pose check"
+        )
+        for kind, table, paths, why in (
+            ("test", pairs, test, counts),
+            ("training", train_df, train, "none reaches benchmark.mvsec.train_overlap_min"),
+        ):
+            if table.empty:  # every reader refuses an empty pairs file: say why here, where it is known
+                names = ", ".join(path.stem for path in paths)
+                raise EinexusError(f"benchmark.mvsec: 0 {kind} pairs drawn from {names} ({why})")
         write_pairs(pairs, out, header)
         write_pairs(train_df, train_out, header)
         stats["num_train_pairs"] = len(train_df)
