@@ -98,3 +98,16 @@ def test_a_weights_path_that_does_not_exist_stops_the_run_with_one_line(tmp_path
     key = "extractors.superpoint.weights"
     expected = f"einexus: config: config key '{key}' names /nope.pth, which is not a file"
     assert errors == [expected]
+
+
+def test_a_new_seed_retrains_an_image_extractor_with_no_file_to_delete(tmp_path):
+    """The workflow's own loop: a run, then the same target at another seed. A finished training keeps no
+    resume checkpoint, so the second run trains afresh instead of refusing the first run's checkpoint."""
+    work = smoke_workdir(tmp_path / "work")
+    target = "models/image/silk.pt"
+    first = run_snakemake(work, target)
+    assert first.returncode == 0, first.stderr[-3000:]
+    assert not (work / "models/image/silk.ckpt").exists()
+    again = run_snakemake(work, target, config=("seed=1",))
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "rule image_extractor" in again.stderr + again.stdout  # retrained: the seed is in its params
