@@ -208,6 +208,32 @@ def test_a_method_that_could_not_run_is_not_run_and_shows_no_numbers(tmp_path):
         C.Missing.parse("superpoint|FireNet|MNN|why")
 
 
+def test_a_method_whose_every_pair_failed_is_not_measured_not_beaten(tmp_path):
+    """count_failures false: Ours' AUC is over no pairs (NaN in its summary), so no claim on it is decided;
+    counted as infinite errors, the same pairs are a measured 0 and the claim is tested."""
+    rng = np.random.default_rng(11)
+    errors = rng.uniform(0, 10, PAIRS)
+    failed = ["too_few_matches"] * PAIRS
+    for count_failures, expected in ((False, C.NOT_MEASURED), (True, C.CONTRADICTED)):
+        ours = evaluation(tmp_path, rpe_items(errors, failed), count_failures=count_failures)
+        e2vid = evaluation(tmp_path, rpe_items(errors), method="E2VID+", count_failures=count_failures)
+        df = rows([ours, e2vid])
+        row = one(df, claim=C.CLAIMS[0])
+        assert row["verdict"] == expected and row["b"] == pytest.approx(auc20(errors))
+        if count_failures:
+            assert row["a"] == 0.0 and row["difference"] == pytest.approx(-auc20(errors))
+            continue
+        assert pd.isna(row["a"]) and row["num_items"] == PAIRS
+        assert row["note"] == "Ours: every pair failed, so it is over no pairs"
+        for column in ("difference", "ci_low", "ci_high"):
+            assert pd.isna(row[column]), column
+        md = C.markdown_claims(df, SEED, RESAMPLES, C.item_counts([ours, e2vid]))
+        line = next(x for x in md.splitlines() if "Ours vs E2VID+" in x)
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[8] == "n/a" and cells[10] == "" and cells[13] == "**not measured**"
+        assert "1 not measured" in md
+
+
 def test_paper_values_and_a_missing_reference(tmp_path):
     rng = np.random.default_rng(6)
     evs = [

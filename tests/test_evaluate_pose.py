@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from einexus.evaluate.pose import METRIC_COLUMNS, evaluate_pair
-from einexus.evaluate.summary import SUMMARY_COLUMNS, summarize
+from einexus.evaluate.summary import SUMMARY_COLUMNS, summarize, summary_metrics
 from einexus.features import Features, MatcherConfig
 from einexus.geometry import make_pose
 
@@ -150,6 +150,23 @@ def test_rpe_summary_from_a_crafted_table():
     # kept as infinite errors, n = 5: (1*0.2/2 + 4*0.2) / 5 = 0.18
     assert counted["rpe_auc@5"] == pytest.approx(18.0)
     assert counted["rpe_ratio@5"] == pytest.approx(0.2)
+
+
+def test_an_auc_over_no_successful_pair_is_empty_not_zero(tmp_path):
+    """Every pair failed: with failures left out the AUC is over zero pairs (NaN, an empty CSV cell, not
+    logged); counted as infinite errors it is a measured 0. The failures and the ratios (misses) stay."""
+    failed = crafted_pairs().assign(status=["too_few_matches"] * 3 + ["no_keypoints", "ransac_failed"])
+    dropped = summarize(failed, "rpe", {"method": "Ours"}, count_failures=False)
+    r = dropped.iloc[0]
+    assert r["num_ok"] == 0 and r["failures"] == "too_few_matches:3;no_keypoints:1;ransac_failed:1"
+    assert all(math.isnan(r[f"rpe_auc@{t}"]) for t in (5, 10, 20)) and math.isnan(r["rpe_inlier"])
+    assert r["rpe_ratio@20"] == 0.0
+    assert "rpe_auc@20" not in summary_metrics(dropped) and summary_metrics(dropped)["num_ok"] == 0.0
+    path = tmp_path / "s.csv"
+    dropped.to_csv(path, index=False)
+    assert pd.read_csv(path, keep_default_na=False).loc[0, "rpe_auc@20"] == ""
+    counted = summarize(failed, "rpe", {"method": "Ours"}, count_failures=True).iloc[0]
+    assert counted["rpe_auc@20"] == 0.0
 
 
 def test_summary_round_trips_through_csv(tmp_path):

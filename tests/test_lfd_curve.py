@@ -103,7 +103,8 @@ def test_the_curve_has_a_point_at_step_0_every_every_steps_and_the_last(setup):
     assert sorted(curve.loc[curve["method"] != "Ours", "method"]) == ["Image-Image", "Teacher on events"]
     assert curve["step"].isna().sum() == 2  # the reference lines have no step
     assert ours["val_repeatability@1"].between(0.0, 1.0).all() and ours["val_vda@1"].between(0, 180).all()
-    assert ours["rpe_auc@20"].between(0.0, 100.0).all()
+    auc = ours["rpe_auc@20"]  # NaN where every test pair failed (count_failures false: over no pairs)
+    assert (auc.between(0.0, 100.0) | auc.isna()).all()
     assert curve["num_pairs"].eq(12).all() and curve["extractor"].eq("superpoint").all()
     assert curve["init"].eq("random").all() and curve["main"].all()
     assert ours["student_source"].str.startswith(f"trained:einexus LFD, {TOTAL} steps").all()
@@ -122,11 +123,11 @@ def test_the_curve_has_a_point_at_step_0_every_every_steps_and_the_last(setup):
     ):
         history = sorted((m.step, m.value) for m in client.get_metric_history(run.info.run_id, metric))
         assert [s for s, _ in history] == [0, EVERY, TOTAL], metric
-        assert [v for _, v in history] == pytest.approx(ours[column].tolist()), metric
+        assert [v for _, v in history] == pytest.approx(ours[column].tolist(), nan_ok=True), metric
     for method, name in (("Image-Image", "image_image"), ("Teacher on events", "teacher_events")):
         logged = client.get_metric_history(run.info.run_id, f"test_rpe_auc_at_20_{name}")
         value = curve.loc[curve["method"] == method, "rpe_auc@20"].iloc[0]
-        assert [(m.step, m.value) for m in logged] == [(0, pytest.approx(value))]
+        assert [(m.step, m.value) for m in logged] == [(0, pytest.approx(value, nan_ok=True))]
     # the epoch validation keeps its own names and steps (epochs)
     epochs = client.get_metric_history(run.info.run_id, "val_repeatability_at_1")
     assert [m.step for m in epochs] == [1]
@@ -153,9 +154,11 @@ def test_the_curve_ends_at_lfd_steps_student_and_its_rpe(setup):
         assert torch.equal(value, state[name]), name
     curve = setup["random"]["curve"].set_index("method")
     last = curve.loc[["Ours"]].sort_values("step").iloc[-1]
-    assert last["rpe_auc@20"] == pytest.approx(rpe_auc(setup, "Ours", table_student), abs=1e-9)
+    expected = rpe_auc(setup, "Ours", table_student)  # NaN, as in the curve, if every pair failed
+    assert last["rpe_auc@20"] == pytest.approx(expected, abs=1e-9, nan_ok=True)
     for method in ("Image-Image", "Teacher on events"):
-        assert curve.loc[method, "rpe_auc@20"] == pytest.approx(rpe_auc(setup, method, None), abs=1e-9)
+        expected = rpe_auc(setup, method, None)
+        assert curve.loc[method, "rpe_auc@20"] == pytest.approx(expected, abs=1e-9, nan_ok=True)
     final = mlflow.MlflowClient().get_run((root / "table.id").read_text().strip()).data.metrics
     assert last["val_repeatability@1"] == pytest.approx(final["final_val_repeatability_at_1"])
     assert last["val_vda@1"] == pytest.approx(final["final_val_vda_at_1"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -198,11 +199,13 @@ def test_nms_topk_sweep_equals_the_evaluation_at_its_setting(setup):
     sweep = pd.read_csv(csv)
     assert len(sweep) == 3 * 4 and png.stat().st_size > 10_000
     at = sweep[(sweep["nms_radius"] == 2) & (sweep["top_k"] == 32)].set_index("metric")["value"]
-    assert at["rpe_auc@20_mnn"] == pytest.approx(auc["mnn"], abs=1e-12)
-    assert at["rpe_auc@20_lg"] == pytest.approx(auc["lg"], abs=1e-12)
+    # NaN on both sides where every pair failed (count_failures false: an AUC over no pairs)
+    assert at["rpe_auc@20_mnn"] == pytest.approx(auc["mnn"], abs=1e-12, nan_ok=True)
+    assert at["rpe_auc@20_lg"] == pytest.approx(auc["lg"], abs=1e-12, nan_ok=True)
     assert sweep["num_items"].max() == 12 and sweep["paper"].isna().all()  # the paper has no k = 8 or 32
     run = mlflow.MlflowClient().get_run(run_id.read_text().strip())
-    assert run.data.metrics["rpe_auc_at_20_lg/nms2_k32"] == pytest.approx(auc["lg"])
+    logged = run.data.metrics.get("rpe_auc_at_20_lg/nms2_k32", math.nan)  # a NaN is not logged
+    assert logged == pytest.approx(auc["lg"], nan_ok=True)
 
 
 def test_lightglue_curve_ends_where_rpe_with_its_matcher_does(setup):
@@ -228,9 +231,9 @@ def test_lightglue_curve_ends_where_rpe_with_its_matcher_does(setup):
     assert curve["num_pairs"].eq(12).all() and out["png"].stat().st_size > 10_000
     assert not (root / "curve.pt.curve.json").exists() and not (root / "curve.pt.ckpt").exists()
     run = mlflow.MlflowClient().get_run(out["id"].read_text().strip())
-    assert run.data.metrics["test_rpe_auc_at_20"] == pytest.approx(lg["rpe_auc@20"].iloc[-1])
+    assert run.data.metrics["test_rpe_auc_at_20"] == pytest.approx(lg["rpe_auc@20"].iloc[-1], nan_ok=True)
     mnn = curve.loc[curve["matcher"] == "MNN", "rpe_auc@20"].iloc[0]
-    assert run.data.metrics["test_rpe_auc_at_20_mnn"] == pytest.approx(mnn)
+    assert run.data.metrics["test_rpe_auc_at_20_mnn"] == pytest.approx(mnn, nan_ok=True)
     for column in ("val_precision", "val_recall"):
         assert lg[column].between(0.0, 1.0).all()
         assert curve.loc[curve["matcher"] == "MNN", column].isna().all()
@@ -242,7 +245,8 @@ def test_lightglue_curve_ends_where_rpe_with_its_matcher_does(setup):
         params(), "Ours", root / "superpoint.pt", features, root / "student.pt", setup["pairs"],
         setup["seqs"], 100, summary["csv"], summary["summary"], summary["id"], out["pt"],
     )  # fmt: skip
-    assert lg["rpe_auc@20"].iloc[-1] == pytest.approx(pd.read_csv(summary["summary"]).iloc[0]["rpe_auc@20"])
+    expected = pd.read_csv(summary["summary"]).iloc[0]["rpe_auc@20"]
+    assert lg["rpe_auc@20"].iloc[-1] == pytest.approx(expected, nan_ok=True)
 
 
 def test_match_labels_follow_the_ground_truth():

@@ -47,9 +47,12 @@ def test_error_auc_failure_switch():
 
 
 def test_error_auc_edge_cases():
-    assert m.error_auc([], [5, 10]) == [0.0, 0.0]
-    assert m.error_auc([np.inf, np.nan], [5]) == [0.0]
+    # an area over zero items is no measurement: NaN, not the 0.0 of the authors' compute_auc
+    assert all(math.isnan(a) for a in m.error_auc([], [5, 10]))
+    assert math.isnan(m.error_auc([np.inf, np.nan], [5])[0])
+    # counted, every failure is a miss over a real item: a measured 0
     assert m.error_auc([np.inf], [5], count_failures=True) == [0.0]
+    assert math.isnan(m.error_auc([], [5], count_failures=True)[0])  # no items at all
     assert m.error_auc([0.0, 0.0], [5]) == pytest.approx([1.0])
     with pytest.raises(ValueError):
         m.error_auc([1.0, -1.0], [5])
@@ -64,8 +67,9 @@ def test_error_ratio():
     assert m.error_ratio(errs, 5, count_failures=False) == pytest.approx(2 / 3)
     assert m.error_ratio([1.0, np.nan], 5) == pytest.approx(0.5)
     assert m.error_ratio(errs, 0.5) == 0.0
-    assert m.error_ratio([], 5) == 0.0
-    assert m.error_ratio([np.inf], 5, count_failures=False) == 0.0
+    assert math.isnan(m.error_ratio([], 5))
+    assert math.isnan(m.error_ratio([np.inf], 5, count_failures=False))
+    assert m.error_ratio([np.inf], 5) == 0.0  # one pair, missed
 
 
 def test_inlier_ratio():

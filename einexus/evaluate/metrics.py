@@ -121,7 +121,9 @@ def error_auc(errors: ArrayLike, thresholds: Sequence[float], count_failures: bo
 
     Failures are non-finite errors. With ``count_failures=False`` (the authors' ``compute_auc``)
     they are dropped before the curve is built, so they do not lower the AUC; with ``True`` they stay
-    in n as infinite errors (SuperGlue, glue-factory), which does. No usable errors gives 0.0.
+    in n as infinite errors (SuperGlue, glue-factory), which does. No usable errors (every item failed
+    with ``count_failures=False``, or no items) gives NaN: an area over zero items is no measurement, where
+    the authors' ``compute_auc`` would report 0.0 and so read as the worst possible result.
     """
     thr = [float(t) for t in thresholds]
     if any(not (t > 0 and np.isfinite(t)) for t in thr):
@@ -129,7 +131,7 @@ def error_auc(errors: ArrayLike, thresholds: Sequence[float], count_failures: bo
     errs = np.sort(_error_array(errors, count_failures))
     n = errs.size
     if n == 0:
-        return [0.0] * len(thr)
+        return [float("nan")] * len(thr)
     recall = np.r_[0.0, np.arange(1, n + 1) / n]
     errs = np.r_[0.0, errs]
     aucs = []
@@ -146,11 +148,11 @@ def error_ratio(errors: ArrayLike, threshold: float, count_failures: bool = True
 
     The default differs from ``error_auc`` on purpose: the authors score a failed pair as an
     incorrect one (ratio 0.0, kept in the mean), i.e. ``count_failures=True``; ``False`` drops
-    non-finite errors first. No usable errors gives 0.0.
+    non-finite errors first. No usable errors gives NaN, as in ``error_auc``: a fraction of zero pairs.
     """
     errs = _error_array(errors, count_failures)
     if errs.size == 0:
-        return 0.0
+        return float("nan")
     return float(np.mean(errs <= float(threshold)))
 
 

@@ -13,7 +13,8 @@ applicable), then the task's metrics:
 
 AUCs follow ``count_failures`` (``metrics.error_auc``): ``False`` (the authors) drops failed items before
 the curve, ``True`` keeps them as infinite errors. Whatever the per-item error column holds, a row whose
-status is not ``ok`` counts as failed.
+status is not ``ok`` counts as failed. A metric over no items (with ``False``, an AUC where every item
+failed; any mean with nothing to average) is NaN, an empty cell, never 0: ``failures`` still says why.
 """
 
 from __future__ import annotations

@@ -17,7 +17,10 @@ gets a verdict from the per-pair (or per-frame) rows, not from the two summary n
   every run and does not depend on which other claims are in it.
 * Verdict: ``holds`` when the interval lies above zero, ``contradicted`` when it lies below, ``within
   noise`` otherwise; ``not run`` when either method's row could not be produced (its reason in ``note``),
-  with no reproduced numbers at all.
+  with no reproduced numbers at all; ``not measured`` when a method ran but its metric is over no items
+  (every pair failed with ``count_failures`` false, or no frame where the metric is defined: the summary's
+  NaN), so that there is nothing to compare. A resample in which a side has no such item is left out of
+  the interval.
 * The temporal claim (the best inference window is the training window) compares the trained window with
   the best of the other inference windows: ``difference`` is the trained window's margin over the best
   other one, and each bootstrap resample picks that best other window again on its own frames, so the
@@ -79,7 +82,8 @@ CLAIMS = (
     "the best inference Δt is the trained Δt",
 )
 HOLDS, CONTRADICTED, NOISE, NOT_RUN = "holds", "contradicted", "within noise", "not run"
-VERDICTS = (HOLDS, CONTRADICTED, NOISE, NOT_RUN)
+NOT_MEASURED = "not measured"
+VERDICTS = (HOLDS, CONTRADICTED, NOISE, NOT_RUN, NOT_MEASURED)
 COLUMNS = [
     "claim",
     "dataset",
@@ -317,16 +321,20 @@ def evaluate_claim(claim: Claim, seed: int, resamples: int) -> dict[str, Any]:
     points = [float(st(full)[0]) for st in stats]
     for ev, value in zip(evs, points, strict=True):
         check_point(ev, claim.metric, value)
+    pick = np.min if claim.metric in LOWER_IS_BETTER else np.max  # NaN if any B is NaN
+    b = float(pick(points[1:]))
+    unmeasured = list(dict.fromkeys(s.label for s, v in zip(sides, points, strict=True) if math.isnan(v)))
+    if unmeasured:
+        what = "no frame defines it"
+        if claim.metric == AUC_METRIC:
+            what = "every pair failed, so it is over no pairs"
+        note = "; ".join(f"{label}: {what}" for label in unmeasured)
+        return row | empty | {"num_items": n, "a": points[0], "b": b, "verdict": NOT_MEASURED, "note": note}
 
     def difference(idx: Indices) -> np.ndarray:
-        a = stats[0](idx)
-        others = np.stack([st(idx) for st in stats[1:]])
-        best = np.min(others, axis=0) if claim.metric in LOWER_IS_BETTER else np.max(others, axis=0)
-        return oriented(claim.metric, a, best)
+        return oriented(claim.metric, stats[0](idx), pick(np.stack([st(idx) for st in stats[1:]]), axis=0))
 
     point, low, high = paired_bootstrap(difference, n, resamples, claim_seed(seed, claim.identity()))
-    b_values = points[1:]
-    b = min(b_values) if claim.metric in LOWER_IS_BETTER else max(b_values)
     return row | {
         "num_items": n,
         "a": points[0],
@@ -636,9 +644,9 @@ def claim_runs(claims: Sequence[Claim]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=[*KEY_COLUMNS, "run_id_a", "run_id_b"])
 
 
-def _cell(value: Any, digits: int) -> str:
+def _cell(value: Any, digits: int, missing: str = "") -> str:
     if value is None or value is pd.NA or (isinstance(value, float) and math.isnan(value)):
-        return ""
+        return missing
     return f"{float(value):.{digits}f}"
 
 
@@ -663,7 +671,9 @@ def markdown_claims(
         f"resamples, seeded from seed {seed} and the claim; both methods are scored on the same resampled "
         "pairs or frames). **holds**: the interval lies above zero; **contradicted**: below zero; **within "
         "noise**: it holds zero; **not run**: a method's row could not be produced (why, in the note), and "
-        "no number is shown for it.",
+        "no number is shown for it; **not measured**: a method ran but its metric is over no items (`n/a`: "
+        "every pair failed with `count_failures` false, or no frame defines it), so there is nothing to "
+        "compare.",
         "",
         f"Items: {counts}. AUC@20 is in percent, computed from the per-pair pose errors as in the tables "
         "(`count_failures` as each evaluation recorded it); Repeatability@1, VDD@1 and VDA@1 (degrees) are "
@@ -685,7 +695,8 @@ def markdown_claims(
     ]
     for _, r in df.iterrows():
         digits = 2 if r["metric"] == AUC_METRIC or r["metric"].startswith("vda") else 3
-        if r["verdict"] == NOT_RUN:
+        unmeasured = "n/a" if r["verdict"] == NOT_MEASURED else ""
+        if r["verdict"] in (NOT_RUN, NOT_MEASURED):
             delta = ""
         else:
             low, high = _cell(r["ci_low"], digits), _cell(r["ci_high"], digits)
@@ -699,8 +710,8 @@ def markdown_claims(
             f"{r['method_a']} vs {r['method_b']}",
             r["metric"],
             format_number(r["num_items"]),
-            _cell(r["a"], digits),
-            _cell(r["b"], digits),
+            _cell(r["a"], digits, unmeasured),
+            _cell(r["b"], digits, unmeasured),
             delta,
             format_number(r["paper_a"]),
             format_number(r["paper_b"]),
