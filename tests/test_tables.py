@@ -326,12 +326,128 @@ def test_ec_rpe_table_has_the_papers_table_3_and_its_not_run_rows(store, tmp_pat
     assert list(zip(df["extractor"], df["method"], strict=True)) == [
         ("SuperPoint", "Image-Image"),
         ("SuperPoint", "E2VID+"),
+        ("SiLK", "FireNet"),  # a row not run takes its place among the baselines, not at the end
         ("SiLK", "Ours"),
-        ("SiLK", "FireNet"),
     ]
-    assert df["rpe_auc@20_paper"].tolist()[:3] == [15.56, 8.89, 4.88]  # Table 3, not Table 2
-    assert df["rpe_auc@20"].iloc[2] == made[0][1]["rpe_auc@20"]
-    assert df["weights"].iloc[3].startswith("not run:") and math.isnan(df["rpe_auc@20"].iloc[3])
+    paper = df["rpe_auc@20_paper"].tolist()
+    assert paper[:2] + paper[3:] == [15.56, 8.89, 4.88]  # Table 3, not Table 2
+    assert df["rpe_auc@20"].iloc[3] == made[0][1]["rpe_auc@20"]
+    assert df["weights"].iloc[2].startswith("not run:") and math.isnan(df["rpe_auc@20"].iloc[2])
+
+
+def md_row(md: str, *lead: str) -> list[str]:
+    """The cells of the one Markdown table row that starts with the cells ``lead``."""
+    rows = [
+        [c.strip() for c in line.strip("| ").split(" | ")] for line in md.splitlines() if line[:2] == "| "
+    ]
+    hits = [r for r in rows if r[: len(lead)] == list(lead)]
+    assert len(hits) == 1, (lead, hits)
+    return hits[0]
+
+
+def step_outputs(tmp_path: Path, name: str) -> tuple[Path, Path, Path, Path]:
+    """A table step's CSV, Markdown, runs CSV and run-id file, in a folder of their own."""
+    folder = tmp_path / name
+    return folder / "t.csv", folder / "t.md", folder / "t.runs.csv", folder / "t.id"
+
+
+def test_an_auc_over_no_successful_pair_reads_n_a_and_is_empty_in_the_csv(store, tmp_path):
+    """count_failures false and every pair failed: the AUCs and the inlier ratio are over no pairs (empty in
+    the summary, never logged); the table keeps them empty, the Markdown says n/a, the failures stay."""
+    over_none = ("rpe_inlier", "rpe_auc@5", "rpe_auc@10", "rpe_auc@20")
+    failed = {
+        "cell_overrides": {"num_ok": "0", "failures": "too_few_matches:600", **dict.fromkeys(over_none, "")},
+        "log_overrides": {"num_ok": 0},
+        "unlogged": over_none,
+    }
+    paths = [
+        make_summary(tmp_path, store, extractor="superpoint", **failed)[0],
+        make_summary(tmp_path, store, extractor="disk", **failed)[0],  # a row the paper does not have
+        make_summary(tmp_path, store, extractor="superpoint", method="Image-Image")[0],
+    ]
+    out_csv, out_md, out_runs, rid = step_outputs(tmp_path, "none_ok")
+    table_step(PARAMS, "rpe_mvsec", paths, out_csv, out_md, out_runs, rid)
+    df = pd.read_csv(out_csv, keep_default_na=False, na_values=[""]).set_index(["extractor", "method"])
+    for ext in ("SuperPoint", "DISK"):
+        row = df.loc[(ext, "Ours")]
+        assert row["failures"] == 600 and row["num_pairs"] == 600
+        assert all(math.isnan(row[m]) for m in over_none) and row["rpe_ratio@20"] >= 0
+    assert df.loc[("SuperPoint", "Image-Image"), list(over_none)].notna().all()
+    md = out_md.read_text()
+    columns = md_row(md, "extractor")
+    ours = dict(zip(columns, md_row(md, "SuperPoint", "inter", "Ours"), strict=True))
+    assert ours["rpe_auc@20"] == "n/a (24)" and ours["rpe_inlier"] == "n/a (0.227)"
+    assert ours["failures"] == "600"
+    disk = dict(zip(columns, md_row(md, "DISK", "inter", "Ours"), strict=True))
+    assert disk["rpe_auc@20"] == "n/a" and disk["rpe_auc@5"] == "n/a" and disk["failures"] == "600"
+    assert "`n/a`: no measurement, not a zero" in md
+
+
+def test_rows_keep_the_tables_order_and_name_their_weights_in_one_numbered_list(store, tmp_path):
+    """A row that could not run sits where its extractor, method and matcher put it (SuperPoint's f.t. rows
+    before DISK's), and every distinct weights string is written once, under the table, as a footnote."""
+    specs = [
+        ("disk", "Ours", "LG (f.t.)"),
+        ("disk", "Image-Image", "MNN"),
+        ("superpoint", "Ours", "MNN"),
+        ("superpoint", "Image-Image", "MNN"),
+    ]
+    paths = [make_summary(tmp_path, store, extractor=e, method=m, matcher=k)[0] for e, m, k in specs]
+    reason = "no official superpoint LightGlue offline"
+    missing = tuple(f"superpoint|{m}|LG (f.t.)|{reason}" for m in ("Ours", "Image-Image"))
+    out_csv, out_md, out_runs, rid = step_outputs(tmp_path, "order")
+    table_step(PARAMS, "rpe_mvsec", paths, out_csv, out_md, out_runs, rid, missing)
+    df = pd.read_csv(out_csv, keep_default_na=False, na_values=[""])
+    order = [
+        ("SuperPoint", "Image-Image", "MNN"),
+        ("SuperPoint", "Image-Image", "LG (f.t.)"),
+        ("SuperPoint", "Ours", "MNN"),
+        ("SuperPoint", "Ours", "LG (f.t.)"),
+        ("DISK", "Image-Image", "MNN"),
+        ("DISK", "Ours", "LG (f.t.)"),
+    ]
+    assert list(zip(df["extractor"], df["method"], df["matcher"], strict=True)) == order
+    runs = pd.read_csv(out_runs)
+    assert list(zip(runs["extractor"], runs["method"], runs["matcher"], strict=True)) == order
+    md = out_md.read_text()
+    body = [
+        line.strip("| ").split(" | ") for line in md.splitlines() if line.startswith(("| Super", "| DISK"))
+    ]
+    assert [(r[0], r[2], r[3]) for r in body] == order
+    assert [r[4] for r in body] == ["[1]", "not run [2]", "[3]", "not run [2]", "[4]", "[5]"]
+    notes = md.split("\nWeights:\n\n", 1)[1].splitlines()
+    assert notes == [
+        "1. official superpoint",
+        f"2. not run: {reason}",
+        "3. teacher: official superpoint, student: lfd-trained seed 0",
+        "4. official disk",
+        "5. teacher: official disk, student: lfd-trained seed 0",
+    ]
+    preamble = md.split("\n| ", 1)[0]
+    assert "official superpoint" not in preamble and "lfd-trained" not in preamble
+    assert md.count("teacher: official superpoint, student: lfd-trained seed 0") == 1
+    assert df["weights"].iloc[2] == "teacher: official superpoint, student: lfd-trained seed 0"  # CSV: all
+
+
+def test_similarity_rows_say_what_their_failures_are(store, tmp_path):
+    """A frame that failed at matching or homography still has its repeatability: each row names its failed
+    frames' statuses, and the Markdown says which metrics include them."""
+    paths = [
+        make_summary(tmp_path, store, task="similarity", cell_overrides={"failures": "too_few_matches:4"})[0],
+        make_summary(tmp_path, store, task="similarity", method="E2VID+")[0],
+    ]
+    out_csv, out_md, out_runs, rid = step_outputs(tmp_path, "similarity")
+    table_step(PARAMS, "similarity", paths, out_csv, out_md, out_runs, rid)
+    df = pd.read_csv(out_csv, keep_default_na=False)
+    assert df.columns[4:7].tolist() == ["num_frames", "failures", "failure_kinds"]
+    assert df.set_index("method").loc["Ours", "failure_kinds"] == "too_few_matches:4"
+    assert df.set_index("method").loc["E2VID+", "failure_kinds"].startswith("too_few_matches:")
+    md = out_md.read_text()
+    assert "A failed frame (`failures`; by status in `failure_kinds`) is one without a homography" in md
+    assert "a frame that failed only at matching or homography still counts in them" in md
+    rpe_md = step_outputs(tmp_path, "rpe")
+    table_step(PARAMS, "rpe_mvsec", [make_summary(tmp_path, store)[0]], *rpe_md)
+    assert "failure_kinds" not in rpe_md[1].read_text() and "A failed frame" not in rpe_md[1].read_text()
 
 
 def test_ec_mma_he_table_reads_the_supplements_e2vid_row_as_e2vid_plus(store, tmp_path):

@@ -3,8 +3,11 @@
 A table is a ``TableSpec``: which summaries it takes (task), which leading columns name a row, which
 metrics it shows, and how a row finds its row in the paper's table (``einexus.report.reference``).
 Rows are never listed here: any (extractor, method, matcher, ...) that a summary brings becomes a row,
-with empty paper columns where the paper has no such row. Every metric with a paper value gets a
-``<metric>_paper`` column right after it; the Markdown rendering merges the two as ``reproduced (paper)``.
+with empty paper columns where the paper has no such row, in the table's own order (extractor, method,
+matcher or representation), rows that could not run among them. Every metric with a paper value gets a
+``<metric>_paper`` column right after it; the Markdown rendering merges the two as ``reproduced (paper)``,
+reads an empty metric (over no items, or not run) as ``n/a``, and moves each row's weights into one
+numbered list under the table.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import pandas as pd
 
@@ -35,6 +38,17 @@ REPRESENTATIONS = {
     "count_image": "Count Image",  # what the teacher sees in "Teacher on events"
 }
 LOSS_TERMS = ("feats", "score", "desc")
+NOT_RUN_PREFIX = "not run: "  # a not-run row's weights cell: this, then why
+FAILURE_KINDS = "failure_kinds"  # similarity tables: the summary's failed frames by status
+SIMILARITY_FAILURES = (
+    "A failed frame (`failures`; by status in `failure_kinds`) is one without a homography estimate: "
+    "`no_events` (empty window), `no_keypoints` (either side has none), `too_few_matches` (fewer matches "
+    "than the homography needs) or `homography_failed`. Repeatability, VDD, VDA, MMA and MR are means over "
+    "every frame where they are defined (keypoints on both sides; VDD and VDA also need a keypoint pair "
+    "within ε), so a frame that failed only at matching or homography still counts in them; the HE inlier "
+    "ratio is over ok frames, the HE ratios score a failed frame as a miss, the HE AUCs follow "
+    "`count_failures`."
+)
 
 
 def _norm(value: Any) -> str:
@@ -101,6 +115,23 @@ def loss_flags(s: Summary) -> dict[str, int]:
         known = "+".join(LOSS_TERMS)
         raise DataError(s.path, f"unknown loss term {unknown[0]!r} in {s.losses!r}; known: {known}")
     return {f"l_{t}": int(t in terms) for t in LOSS_TERMS}
+
+
+class RowName(Protocol):
+    """What orders an RPE row: a summary, or a row that could not run (``NotRun``); both frozen."""
+
+    @property
+    def extractor(self) -> str: ...
+    @property
+    def method(self) -> str: ...
+    @property
+    def matcher(self) -> str: ...
+
+
+def _rpe_order(r: RowName) -> tuple:
+    """The RPE tables' order: extractor (``EXTRACTORS``), method (``method_rank``), then matcher
+    (``MATCHER_ORDER``)."""
+    return (EXTRACTORS.index(r.extractor), method_rank(r.method), _rank(r.matcher, MATCHER_ORDER))
 
 
 def _is_superpoint_ours(s: Summary) -> bool:
@@ -231,7 +262,7 @@ def _rpe_spec(name: str, title: str, dataset: str) -> TableSpec:
         extra_metrics=(),
         identity=_rpe_identity,
         key_columns=("extractor", "method", "matcher"),
-        order=lambda s: (_extractor_rank(s), method_rank(s.method), _rank(s.matcher, MATCHER_ORDER)),
+        order=_rpe_order,
         paper_key=lambda s: (_norm(extractor_name(s)), _norm(s.method), _norm(s.matcher)),
         reference_key=lambda r: (_norm(r["extractor"]), _norm(r["method"]), _norm(r["matcher"])),
     )
@@ -292,7 +323,7 @@ TABLES: dict[str, TableSpec] = {
             extra_metrics=("rpe_inlier",),
             identity=_rpe_identity,
             key_columns=("extractor", "method", "matcher"),
-            order=lambda s: (_extractor_rank(s), method_rank(s.method), _rank(s.matcher, MATCHER_ORDER)),
+            order=_rpe_order,
             paper_key=lambda s: (_norm(s.method),),  # the paper's rows name only the method
             reference_key=lambda r: (_norm(r["method"]),),
             note=(
@@ -376,7 +407,7 @@ def _not_run_row(spec: TableSpec, row: NotRun, paper: dict[tuple, dict[str, floa
         "modality": modality(row.method),
         "method": row.method,
         "matcher": row.matcher,
-        "weights": f"not run: {row.reason}",
+        "weights": NOT_RUN_PREFIX + row.reason,
     }
     out = {c: out.get(c, "") for c in spec.identity_columns}
     out |= {spec.count_column: pd.NA, "failures": pd.NA}
@@ -391,8 +422,9 @@ def _not_run_row(spec: TableSpec, row: NotRun, paper: dict[tuple, dict[str, floa
 
 
 def build_table(name: str, summaries: list[Summary], not_run: tuple[NotRun, ...] = ()) -> pd.DataFrame:
-    """Table ``name`` from validated summaries, ordered, the paper's values beside the reproduced ones;
-    ``not_run`` rows follow, with their reason in the weights column and no numbers."""
+    """Table ``name`` from validated summaries, the paper's values beside the reproduced ones; ``not_run``
+    rows (RPE tables only) take their place in the table's order, with their reason in the weights column
+    and no numbers. Similarity tables also name their failed frames' statuses (``failure_kinds``)."""
     spec = table_spec(name)
     if not_run and spec.name not in IDENTITY_COLUMNS:
         raise EinexusError(f"table '{name}' takes no not-run rows")
@@ -403,20 +435,22 @@ def build_table(name: str, summaries: list[Summary], not_run: tuple[NotRun, ...]
             raise DataError(s.path, f"dataset is '{s.dataset}', table '{name}' is on '{spec.dataset}'")
     check_unique(summaries, lambda s: tuple(spec.identity(s)[c] for c in spec.key_columns), "row")
     paper = paper_lookup(load_reference(name), spec.reference_key, spec.paper_metrics, name)
-    rows = []
-    for s in sorted(summaries, key=spec.order):
+    rows: list[tuple[tuple, dict[str, Any]]] = []
+    for s in summaries:
         key = spec.paper_key(s)
         values = paper.get(key) if key is not None else None
         row: dict[str, Any] = {**spec.identity(s), spec.count_column: s.num_items, "failures": s.num_failed}
+        if spec.task == "similarity":
+            row[FAILURE_KINDS] = s.failures
         for m in spec.paper_metrics:
             row[m] = s.metrics[m]
             row[m + PAPER_SUFFIX] = values[m] if values else math.nan
         for m in spec.extra_metrics:
             row[m] = s.metrics[m]
         row["run_id"] = s.run_id
-        rows.append(row)
-    rows += [_not_run_row(spec, r, paper) for r in not_run]
-    df = pd.DataFrame(rows)
+        rows.append((spec.order(s), row))
+    rows += [(_rpe_order(r), _not_run_row(spec, r, paper)) for r in not_run]  # only RPE tables take them
+    df = pd.DataFrame([row for _, row in sorted(rows, key=lambda kr: kr[0])])
     for column in (spec.count_column, "failures", "l_feats", "l_score", "l_desc"):
         if column in df:
             df[column] = df[column].astype("Int64")
@@ -442,17 +476,20 @@ def _numeric(series: pd.Series) -> bool:
     return pd.api.types.is_numeric_dtype(series.dtype) and not pd.api.types.is_bool_dtype(series.dtype)
 
 
-def markdown_table(df: pd.DataFrame) -> str:
-    """A GitHub Markdown table; ``<m>`` and ``<m>_paper`` merge into one ``reproduced (paper)`` cell."""
+def markdown_table(df: pd.DataFrame, metrics: tuple[str, ...] = ()) -> str:
+    """A GitHub Markdown table; ``<m>`` and ``<m>_paper`` merge into one ``reproduced (paper)`` cell, and an
+    empty cell of ``metrics`` or beside a paper value reads ``n/a`` (no measurement, not a zero)."""
     columns = [c for c in df.columns if not (c.endswith(PAPER_SUFFIX) and c.removesuffix(PAPER_SUFFIX) in df)]
     cells = []
     for _, row in df.iterrows():
         line = []
         for c in columns:
             text = format_number(row[c])
-            paper = row.get(c + PAPER_SUFFIX)
-            if c + PAPER_SUFFIX in df and format_number(paper) != "":
-                text = f"{text or 'n/a'} ({format_number(paper)})"
+            paper = format_number(row.get(c + PAPER_SUFFIX)) if c + PAPER_SUFFIX in df else ""
+            if not text and (c in metrics or paper):
+                text = "n/a"
+            if paper:
+                text = f"{text} ({paper})"
             line.append(text.replace("|", "\\|"))
         cells.append(line)
     right = [_numeric(df[c]) for c in columns]
@@ -462,10 +499,18 @@ def markdown_table(df: pd.DataFrame) -> str:
     return "\n".join(out) + "\n"
 
 
-def weights_note(df: pd.DataFrame) -> str:
-    """Which weights produced the rows: each distinct (extractor, weights), in row order."""
-    pairs = list(dict.fromkeys(zip(df["extractor"], df["weights"], strict=True)))
-    return "; ".join(f"{e}: {w or 'not named'}" for e, w in pairs)
+def weights_footnotes(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
+    """``df`` with each weights cell replaced by its footnote's ``[k]``, and the numbered list under the
+    table: each distinct weights string once, in row order. Why: the strings are long, and many rows share
+    one. A row that could not run reads ``not run [k]``, its footnote says why."""
+    notes = list(dict.fromkeys(df["weights"]))
+    number = {w: k for k, w in enumerate(notes, 1)}
+
+    def cell(w: str) -> str:
+        return f"not run [{number[w]}]" if w.startswith(NOT_RUN_PREFIX) else f"[{number[w]}]"
+
+    listing = "\n".join(f"{k}. {w or 'not named'}" for k, w in enumerate(notes, 1))
+    return df.assign(weights=df["weights"].map(cell)), listing + "\n"
 
 
 def markdown_document(
@@ -476,16 +521,26 @@ def markdown_document(
     runs_file: str = "",
     extra_note: str = "",
     percent_aucs: bool = True,
+    metrics: tuple[str, ...] = (),
 ) -> str:
-    """Title, a short note (weights, units, where the numbers come from, ``extra_note``), then the table.
+    """Title, a short note (units, where the numbers come from, ``extra_note``), the table, then the
+    numbered list of the rows' weights (``weights_footnotes``).
 
-    ``runs_file``: where each row's MLflow run id is (else the table's ``run_id`` column)."""
+    ``runs_file``: where each row's MLflow run id is (else the table's ``run_id`` column); ``metrics``: the
+    columns whose empty cells read ``n/a``."""
     where = f"`{runs_file}`" if runs_file else "`run_id`"
     note = [
         f"Reproduced on `{dataset}`; each row is an evaluation run, named (MLflow) in {where}. "
         "Cells read `reproduced (paper)` where the paper reports that row, else just `reproduced`.",
-        f"Weights: {weights_note(df)}." if "weights" in df else "",
+        "A row's `weights` `[k]` is the k-th entry of the list under the table." if "weights" in df else "",
     ]
+    shown = [m for m in metrics if m in df]
+    if shown and df[shown].isna().any().any():
+        note.append(
+            "`n/a`: no measurement, not a zero (a row not run, or a metric over no items: an AUC where "
+            "every pair failed and failures are left out, a mean with nothing to average); `failures` says "
+            "how many items failed."
+        )
     if percent_aucs and any("auc" in c for c in df.columns):
         note.append("AUCs are percentages, as in the paper.")
         if count_failures:
@@ -496,7 +551,11 @@ def markdown_document(
     if any(c.startswith("vda") for c in df.columns):
         note.append("VDA is in degrees.")
     note.append(extra_note)
-    return f"# {title}\n\n" + " ".join(n for n in note if n) + "\n\n" + markdown_table(df)
+    head = f"# {title}\n\n" + " ".join(n for n in note if n) + "\n\n"
+    if "weights" not in df:
+        return head + markdown_table(df, metrics)
+    table, listing = weights_footnotes(df)
+    return head + markdown_table(table, metrics) + "\nWeights:\n\n" + listing
 
 
 def write_table(
@@ -516,6 +575,8 @@ def write_table(
     spec = table_spec(name)
     table = write_csv_and_runs(df, list(spec.key_columns), out_csv, out_runs)
     policy = tuple(sorted({s.count_failures for s in summaries if s.count_failures}))
-    text = markdown_document(spec.title, table, summaries[0].dataset, policy, out_runs.name, spec.note)
+    note = " ".join(n for n in (spec.note, SIMILARITY_FAILURES if spec.task == "similarity" else "") if n)
+    dataset = summaries[0].dataset
+    text = markdown_document(spec.title, table, dataset, policy, out_runs.name, note, metrics=spec.metrics)
     write_text_atomic(out_md, text)
     return df
