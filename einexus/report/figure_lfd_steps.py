@@ -3,6 +3,7 @@ one column per extractor, a line per init, Image-Image and Teacher on events as 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -58,11 +59,16 @@ def plot_lfd_steps(df: pd.DataFrame, out_png: str | Path) -> None:
                     f"0{init}", Line2D([], [], marker=marker, color=colour, ms=4, label=f"Ours, {init} init")
                 )
             if metric == "rpe_auc@20":
+                # an AUC over no pairs (every pair failed) has nothing to draw: the panel says so instead
+                unmeasured = [OURS] if len(ours) and ours[metric].isna().all() else []
                 for method, (colour, ls, above) in REFERENCE_STYLES.items():
                     ref = rows.loc[rows["method"] == method, metric]
                     if not len(ref):
                         continue
                     value = float(ref.iloc[0])
+                    if math.isnan(value):
+                        unmeasured.append(method)
+                        continue
                     line = ax.axhline(value, color=colour, ls=ls, lw=1.2, label=method)
                     ax.annotate(
                         f"{method} {value:.1f}", (1.0, value), xycoords=("axes fraction", "data"),
@@ -70,6 +76,10 @@ def plot_lfd_steps(df: pd.DataFrame, out_png: str | Path) -> None:
                         va="bottom" if above else "top", fontsize=7, color=colour,
                     )  # fmt: skip
                     handles.setdefault(f"~{method}", line)
+                if unmeasured:
+                    text = f"{', '.join(unmeasured)}: every test pair failed\n(AUC over no pairs)"
+                    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize=7,
+                            color="0.3")  # fmt: skip
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
             ax.margins(y=0.12)  # room for the reference lines' labels
             ax.grid(True, alpha=0.3)

@@ -13,6 +13,7 @@ import numpy as np
 
 from einexus.benchmark import pair_pose
 from einexus.gt_matches import ground_truth_matches
+from einexus.names import EXTRACTOR_DISPLAY_NAMES
 from einexus.report.figure_matches import MatchPanel, match_labels, plot_matches
 from einexus.report.figure_pairs import event_image
 from einexus.steps.evaluate import open_rpe
@@ -62,4 +63,5 @@ def figure_matches_step(
                     labels=match_labels(matches, gt.matches0),
                 )
             )
-        plot_matches(panels, f"{ev.extractor} {ev.method} {ev.matcher.name}", Path(out))
+        name = EXTRACTOR_DISPLAY_NAMES[ev.extractor]
+        plot_matches(panels, f"{name} {ev.method} {ev.matcher.name}", Path(out))

@@ -110,5 +110,5 @@ def lightglue_curve_step(
             run_id=run_id.read_text().strip(),
         )[COLUMNS]
         write_csv(df, out_csv)
-        plot_curve(df, f"{ev.extractor} Ours, {len(test.items)} test pairs", out_png)
+        plot_curve(df, out_png)
         points_file.unlink(missing_ok=True)

@@ -222,6 +222,6 @@ def figure_nms_topk_step(
                 }
             )
             write_csv(df, out_csv)
-            plot_nms_topk(df, f"{models.extractor} Ours, {len(table)} pairs, {len(frames)} frames", out_png)
+            plot_nms_topk(df, out_png)
             run.log_artifact(out_csv)
             run.log_artifact(out_png)
