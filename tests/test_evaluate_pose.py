@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 import torch
 
+from einexus.evaluate.metrics import estimate_relative_pose
 from einexus.evaluate.pose import METRIC_COLUMNS, evaluate_pair
 from einexus.evaluate.summary import SUMMARY_COLUMNS, summarize, summary_metrics
 from einexus.features import Features, MatcherConfig
@@ -58,6 +59,34 @@ def test_known_pose_is_recovered():
     # tight enough that a half-pixel convention slip (keypoints not shifted back by 0.5) would fail
     assert row["err_R"] < 0.02 and row["err_t"] < 0.05
     assert row["pose_error"] == max(row["err_R"], row["err_t"])
+
+
+def test_the_inlier_ratio_is_the_authors_after_the_cheirality_check():
+    """Ten of sixty matched points lie behind both cameras: they fit the essential matrix (RANSAC's mask
+    keeps them, 60/60) but not the pose (recoverPose's cheirality check drops them). ``inlier_ratio`` and
+    ``num_inliers`` follow the authors' and SuperGlue's mask: 50/60."""
+    f0, f1, T = synthetic_pair(n=50)
+    rng = np.random.default_rng(1)
+    X = np.c_[rng.uniform(-2, 2, 10), rng.uniform(-1.5, 1.5, 10), rng.uniform(-8, -3, 10)]
+    X1 = X @ T[:3, :3].T + T[:3, 3]
+    assert (X1[:, 2] < 0).all()
+
+    def project(P):
+        p = P @ K.T
+        return (p[:, :2] / p[:, 2:] + 0.5).astype(np.float32)
+
+    desc = rng.normal(size=(10, 64)).astype(np.float32)
+    desc /= np.linalg.norm(desc, axis=1, keepdims=True)
+
+    def joined(f, extra):
+        return Features(np.r_[f.keypoints, extra], np.ones(60, np.float32), np.r_[f.descriptors, desc])
+
+    g0, g1 = joined(f0, project(X)), joined(f1, project(X1))
+    row = evaluate_pair(g0, g1, K, K, T, MATCHER)
+    assert row["status"] == "ok" and row["num_matches"] == 60 and row["pose_error"] < 0.1
+    ransac = estimate_relative_pose(g0.pixels, g1.pixels, K, K).num_inliers
+    assert ransac == 60  # the other definition, which rpe_inlier used to report
+    assert row["num_inliers"] == 50 and row["inlier_ratio"] == pytest.approx(50 / 60)
 
 
 def test_half_pixel_convention_matters():

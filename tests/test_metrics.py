@@ -163,7 +163,9 @@ def test_estimate_relative_pose_normalises_threshold(monkeypatch):
     monkeypatch.setattr(cv2, "findEssentialMat", spy)
     p0, p1, _, _ = synthetic_matches(50)
     assert m.estimate_relative_pose(p0, p1, K0, K1, threshold_px=2.0, confidence=0.99) is not None
-    assert seen["threshold"] == pytest.approx(2.0 / np.mean([500, 510, 480, 470]))
+    # the reference's mean(fx0, fy1, fx0, fy1): camera 0's fx with camera 1's fy, not all four
+    assert seen["threshold"] == pytest.approx(2.0 / np.mean([500, 470]))
+    assert seen["threshold"] != pytest.approx(2.0 / np.mean([500, 510, 480, 470]))
     assert seen["prob"] == 0.99
 
 
@@ -211,8 +213,10 @@ def test_estimate_relative_pose_keeps_candidate_with_most_inliers(monkeypatch):
     def fake_recover(E, pts0, pts1, K, mask):
         k = round(E[0, 0])
         incoming.append(int(mask.sum()))
+        checked = np.zeros_like(mask)
+        checked[1 : 1 + counts[k]] = 1  # the first counts[k] of RANSAC's inliers pass the cheirality check
         mask[:] = 0  # mimic recoverPose narrowing the mask; must not leak to the next candidate
-        return counts[k], rot_z(10 * k), np.array([[0.0], [0.0], [float(k)]]), mask
+        return counts[k], rot_z(10 * k), np.array([[0.0], [0.0], [float(k)]]), checked
 
     monkeypatch.setattr(cv2, "findEssentialMat", fake_find)
     monkeypatch.setattr(cv2, "recoverPose", fake_recover)
@@ -222,6 +226,25 @@ def test_estimate_relative_pose_keeps_candidate_with_most_inliers(monkeypatch):
     np.testing.assert_allclose(est.t, [0.0, 0.0, 1.0])
     assert incoming == [n - 1] * 3
     assert est.num_inliers == n - 1 and not est.inliers[0]
+    assert est.num_pose_inliers == 7 and est.pose_inliers[1:8].all()  # candidate 2's checked mask
+
+
+def test_pose_inliers_are_those_in_front_of_both_cameras_ransacs_are_not():
+    """Points behind both cameras satisfy the epipolar constraint exactly, so RANSAC keeps them; the
+    cheirality check of the recovered pose drops them. The reference's inlier mask is the latter."""
+    p0, p1, R, t = synthetic_matches(40)
+    X0 = np.c_[np.linspace(-1.5, 1.5, 10), np.linspace(1.0, -1.0, 10), np.linspace(-4.0, -7.0, 10)]
+    X1 = X0 @ R.T + t
+    assert (X1[:, 2] < 0).all()  # behind camera 1 too
+
+    def project(X, K):
+        x = X @ K.T
+        return x[:, :2] / x[:, 2:]
+
+    est = m.estimate_relative_pose(np.r_[p0, project(X0, K0)], np.r_[p1, project(X1, K1)], K0, K1)
+    assert est is not None and m.rotation_error_deg(est.R, R) < 0.1
+    assert est.num_inliers == 50 and est.inliers.all()  # RANSAC: all fifty fit the essential matrix
+    assert est.num_pose_inliers == 40 and est.pose_inliers[:40].all() and not est.pose_inliers[40:].any()
 
 
 # ---------------------------------------------------------------------------------------------

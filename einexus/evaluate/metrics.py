@@ -157,7 +157,8 @@ def error_ratio(errors: ArrayLike, threshold: float, count_failures: bool = True
 
 
 def inlier_ratio(num_inliers: int, num_matches: int) -> float:
-    """RANSAC inliers over matches (``he_inlier`` / ``RPE_inliers``); 0.0 when there are no matches."""
+    """Inliers over matches; 0.0 when there are no matches. ``he_inlier`` counts the homography's RANSAC
+    inliers, ``rpe_inlier`` the pose's after the cheirality check (``PoseEstimate.pose_inliers``)."""
     if num_matches <= 0:
         return 0.0
     return float(num_inliers) / float(num_matches)
@@ -171,14 +172,25 @@ def inlier_ratio(num_inliers: int, num_matches: int) -> float:
 class PoseEstimate:
     """A relative pose from matches: ``x1 = R @ x0 + t`` with ``t`` of unit norm (scale is unknown).
 
-    ``inliers`` is the RANSAC inlier mask over the input matches and ``num_inliers`` its count (what
-    the authors report as the pose inlier ratio), not the smaller cheirality-checked count.
+    Two masks over the input matches, because two readers need different ones:
+
+    * ``pose_inliers``: the matches that survive ``cv2.recoverPose``'s cheirality check for the chosen
+      pose (RANSAC's inliers whose triangulated point lies in front of both cameras). This is what the
+      authors' ``RelativePoseEstimation`` and SuperGlue's ``estimate_pose`` return as the inlier mask, and
+      so the reference definition of the pose inlier ratio (``rpe_inlier``);
+    * ``inliers`` (count ``num_inliers``): RANSAC's mask before that check, a superset, which the
+      benchmark's reliability check on ground-truth matches reads.
     """
 
     R: FloatArray
     t: FloatArray
     inliers: BoolArray
     num_inliers: int
+    pose_inliers: BoolArray
+
+    @property
+    def num_pose_inliers(self) -> int:
+        return int(self.pose_inliers.sum())
 
 
 def estimate_relative_pose(
@@ -191,12 +203,22 @@ def estimate_relative_pose(
 ) -> PoseEstimate | None:
     """Essential-matrix RANSAC + cheirality on matched pixels; ``None`` whenever it cannot succeed.
 
-    Points are normalised with ``K^-1`` so that one threshold serves both cameras; the pixel
-    threshold becomes ``threshold_px / mean(fx0, fy0, fx1, fy1)`` (SuperGlue's normalisation).
-    OpenCV may return several stacked 3x3 candidates; the one with the most cheirality-consistent
-    inliers wins. Fewer than 5 matches, fewer than 5 distinct points in either image (OpenCV would
-    otherwise "succeed" on identical points), points on one line (within the threshold) in either image,
-    non-finite input, no candidate with a positive inlier count, and any ``cv2.error`` all give ``None``:
+    Points are normalised with ``K^-1`` so that one threshold serves both cameras; the pixel threshold
+    becomes ``threshold_px / mean(fx0, fy1)``, the reference's normalisation exactly: the authors' and
+    SuperGlue's ``mean([K0[0, 0], K1[1, 1], K0[0, 0], K1[1, 1]])``, which pairs camera 0's fx with camera
+    1's fy. It is kept for reproduction, asymmetry and all: where both sides are one sensor (MVSEC, EC) it
+    is the mean of all four focal lengths; it differs only where the intrinsics differ (the rig).
+    ``cv2.recoverPose`` runs with its default distance threshold (50), as the reference's does: its
+    ``1e9`` argument, passed positionally, selects the overload without ``distanceThresh`` in OpenCV's
+    Python bindings (checked with OpenCV 4.14: the same count as the default; ``distanceThresh=1e9``
+    gives another).
+
+    OpenCV may return several stacked 3x3 candidates; the one with the most cheirality-consistent inliers
+    wins, each checked against RANSAC's mask (a deviation from the reference, which passes one
+    mask through all candidates, so that a later candidate sees the earlier ones' narrowing). Fewer than 5
+    matches, fewer than 5 distinct points in either image (OpenCV would otherwise "succeed" on identical
+    points), points on one line (within the threshold) in either image, non-finite input, no candidate
+    with a positive inlier count, and any ``cv2.error`` all give ``None``:
     a failed pair, never a crash, nor an arbitrary pose.
     """
     p0 = _points(kpts0, "kpts0")
@@ -217,7 +239,7 @@ def estimate_relative_pose(
 
     n0 = normalise(p0, K0)
     n1 = normalise(p1, K1)
-    mean_focal = float(np.mean([K0[0, 0], K0[1, 1], K1[0, 0], K1[1, 1]]))
+    mean_focal = float(np.mean([K0[0, 0], K1[1, 1]]))  # the reference's mean(fx0, fy1, fx0, fy1)
     try:
         E, mask = cv2.findEssentialMat(
             n0, n1, np.eye(3), threshold=threshold_px / mean_focal, prob=confidence, method=cv2.RANSAC
@@ -227,15 +249,15 @@ def estimate_relative_pose(
         E = np.asarray(E, dtype=np.float64)
         if E.ndim != 2 or E.shape[1] != 3 or E.shape[0] == 0 or E.shape[0] % 3 != 0:
             return None
-        best: tuple[FloatArray, FloatArray] | None = None
+        best: tuple[FloatArray, FloatArray, np.ndarray] | None = None
         best_n = 0
         for cand in np.split(E, E.shape[0] // 3):
             if not np.isfinite(cand).all():
                 continue
             # recoverPose narrows the mask it is given; pass a copy so every candidate sees RANSAC's.
-            n, R, t, _ = cv2.recoverPose(cand, n0, n1, np.eye(3), mask=mask.copy())
+            n, R, t, checked = cv2.recoverPose(cand, n0, n1, np.eye(3), mask=mask.copy())
             if n > best_n:
-                best_n, best = int(n), (R, t)
+                best_n, best = int(n), (R, t, checked)
     except cv2.error:
         return None
     if best is None:
@@ -245,7 +267,10 @@ def estimate_relative_pose(
     if not (np.isfinite(R).all() and np.isfinite(t).all()) or norm == 0.0:
         return None
     inliers = np.asarray(mask).ravel() > 0
-    return PoseEstimate(R=R, t=t / norm, inliers=inliers, num_inliers=int(inliers.sum()))
+    pose_inliers = np.asarray(best[2]).ravel() > 0  # recoverPose's output: RANSAC's mask, narrowed
+    return PoseEstimate(
+        R=R, t=t / norm, inliers=inliers, num_inliers=int(inliers.sum()), pose_inliers=pose_inliers
+    )
 
 
 def rotation_error_deg(R: ArrayLike, R_gt: ArrayLike) -> float:

@@ -3,6 +3,9 @@
 Side 0 is the event side at ``event_t`` (camera 0), side 1 the image at ``image_t`` (camera 1); for the
 Image-Image baseline side 0 is the image at ``event_t``. ``T_0to1`` maps camera-0 coordinates into camera 1.
 
+``num_inliers`` and ``inlier_ratio`` count the matches that survive the cheirality check of the chosen
+pose (``PoseEstimate.pose_inliers``), the authors' and SuperGlue's inlier mask, not RANSAC's larger one.
+
 Status of a pair: ``ok``, ``no_events`` (empty event window), ``no_keypoints`` (either side has none),
 ``too_few_matches`` (fewer than ``min_matches``) or ``ransac_failed`` (``estimate_relative_pose`` gave no
 pose). A failed pair is a counted failure: its errors are ``inf``, never an exception.
@@ -81,8 +84,8 @@ def evaluate_pair(
         return row
     err_R, err_t, err = pose_error_deg(est.R, est.t, T_0to1)
     row.update(
-        num_inliers=int(est.num_inliers),
-        inlier_ratio=inlier_ratio(est.num_inliers, len(matches)),
+        num_inliers=est.num_pose_inliers,
+        inlier_ratio=inlier_ratio(est.num_pose_inliers, len(matches)),
         err_R=err_R,
         err_t=err_t,
         pose_error=err,

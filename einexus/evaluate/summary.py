@@ -3,9 +3,9 @@
 Columns (exact order, ``SUMMARY_COLUMNS[task]``): the descriptive ``COMMON_COLUMNS`` (empty where not
 applicable), then the task's metrics:
 
-* ``rpe``: ``rpe_inlier`` (mean RANSAC inlier ratio over ok pairs), ``rpe_ratio@{5,10,20}`` (fraction of
-  *all* pairs with pose error within the threshold: a failed pair is a miss), ``rpe_auc@{5,10,20}``
-  (percent);
+* ``rpe``: ``rpe_inlier`` (mean inlier ratio after the cheirality check, over ok pairs; ``evaluate.pose``),
+  ``rpe_ratio@{5,10,20}`` (fraction of *all* pairs with pose error within the threshold: a failed pair is a
+  miss), ``rpe_auc@{5,10,20}`` (percent);
 * ``similarity``: repeatability, VDD, VDA, MMA and MR are means over every frame where they are defined
   (both sides have keypoints; VDD/VDA also need a pair within ε), whatever the matching did afterwards: a
   frame whose homography failed still has comparable keypoints. The homography inlier ratio is a mean over
