@@ -9,8 +9,9 @@ import pandas as pd
 import pytest
 import torch
 
+from einexus.evaluate.metrics import estimate_relative_pose
 from einexus.evaluate.pose import METRIC_COLUMNS, evaluate_pair
-from einexus.evaluate.summary import SUMMARY_COLUMNS, summarize
+from einexus.evaluate.summary import SUMMARY_COLUMNS, summarize, summary_metrics
 from einexus.features import Features, MatcherConfig
 from einexus.geometry import make_pose
 
@@ -58,6 +59,34 @@ def test_known_pose_is_recovered():
     # tight enough that a half-pixel convention slip (keypoints not shifted back by 0.5) would fail
     assert row["err_R"] < 0.02 and row["err_t"] < 0.05
     assert row["pose_error"] == max(row["err_R"], row["err_t"])
+
+
+def test_the_inlier_ratio_is_the_authors_after_the_cheirality_check():
+    """Ten of sixty matched points lie behind both cameras: they fit the essential matrix (RANSAC's mask
+    keeps them, 60/60) but not the pose (recoverPose's cheirality check drops them). ``inlier_ratio`` and
+    ``num_inliers`` follow the authors' and SuperGlue's mask: 50/60."""
+    f0, f1, T = synthetic_pair(n=50)
+    rng = np.random.default_rng(1)
+    X = np.c_[rng.uniform(-2, 2, 10), rng.uniform(-1.5, 1.5, 10), rng.uniform(-8, -3, 10)]
+    X1 = X @ T[:3, :3].T + T[:3, 3]
+    assert (X1[:, 2] < 0).all()
+
+    def project(P):
+        p = P @ K.T
+        return (p[:, :2] / p[:, 2:] + 0.5).astype(np.float32)
+
+    desc = rng.normal(size=(10, 64)).astype(np.float32)
+    desc /= np.linalg.norm(desc, axis=1, keepdims=True)
+
+    def joined(f, extra):
+        return Features(np.r_[f.keypoints, extra], np.ones(60, np.float32), np.r_[f.descriptors, desc])
+
+    g0, g1 = joined(f0, project(X)), joined(f1, project(X1))
+    row = evaluate_pair(g0, g1, K, K, T, MATCHER)
+    assert row["status"] == "ok" and row["num_matches"] == 60 and row["pose_error"] < 0.1
+    ransac = estimate_relative_pose(g0.pixels, g1.pixels, K, K).num_inliers
+    assert ransac == 60  # the other definition, which rpe_inlier used to report
+    assert row["num_inliers"] == 50 and row["inlier_ratio"] == pytest.approx(50 / 60)
 
 
 def test_half_pixel_convention_matters():
@@ -150,6 +179,23 @@ def test_rpe_summary_from_a_crafted_table():
     # kept as infinite errors, n = 5: (1*0.2/2 + 4*0.2) / 5 = 0.18
     assert counted["rpe_auc@5"] == pytest.approx(18.0)
     assert counted["rpe_ratio@5"] == pytest.approx(0.2)
+
+
+def test_an_auc_over_no_successful_pair_is_empty_not_zero(tmp_path):
+    """Every pair failed: with failures left out the AUC is over zero pairs (NaN, an empty CSV cell, not
+    logged); counted as infinite errors it is a measured 0. The failures and the ratios (misses) stay."""
+    failed = crafted_pairs().assign(status=["too_few_matches"] * 3 + ["no_keypoints", "ransac_failed"])
+    dropped = summarize(failed, "rpe", {"method": "Ours"}, count_failures=False)
+    r = dropped.iloc[0]
+    assert r["num_ok"] == 0 and r["failures"] == "too_few_matches:3;no_keypoints:1;ransac_failed:1"
+    assert all(math.isnan(r[f"rpe_auc@{t}"]) for t in (5, 10, 20)) and math.isnan(r["rpe_inlier"])
+    assert r["rpe_ratio@20"] == 0.0
+    assert "rpe_auc@20" not in summary_metrics(dropped) and summary_metrics(dropped)["num_ok"] == 0.0
+    path = tmp_path / "s.csv"
+    dropped.to_csv(path, index=False)
+    assert pd.read_csv(path, keep_default_na=False).loc[0, "rpe_auc@20"] == ""
+    counted = summarize(failed, "rpe", {"method": "Ours"}, count_failures=True).iloc[0]
+    assert counted["rpe_auc@20"] == 0.0
 
 
 def test_summary_round_trips_through_csv(tmp_path):
