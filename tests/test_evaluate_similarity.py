@@ -286,5 +286,5 @@ def test_similarity_summary_from_a_crafted_table():
 
 def test_empty_summary_is_well_defined():
     s = summarize(pd.DataFrame({"status": []}), "similarity", {}, count_failures=False).iloc[0]
-    assert s["num_items"] == 0 and s["failures"] == "" and s["he_auc@3"] == 0.0
-    assert math.isnan(s["repeatability@1"])
+    assert s["num_items"] == 0 and s["failures"] == ""
+    assert math.isnan(s["he_auc@3"]) and math.isnan(s["repeatability@1"])  # over no frames: no measurement
