@@ -118,6 +118,15 @@ EXTRACTOR_NAMES = ("SuperPoint", "SiLK", "DISK")
 BASELINES = ("E2VID+", *(("FireNet",) if FIRENET_WEIGHTS.exists() else ()))
 
 
+def test_the_smoke_run_exercises_the_event_path(smoke_run):
+    """At least one distilled student estimates a pose on some test pair: were the event side broken (an
+    empty window, a student that matches nothing), every Ours row would fail all its pairs."""
+    table = pd.read_csv(smoke_run / "results/table_rpe.csv", comment="#")
+    ours = table[(table["method"] == "Ours") & (table["matcher"] == "MNN")]
+    successes = dict(zip(ours["extractor"], ours["num_pairs"] - ours["failures"], strict=True))
+    assert any(count > 0 for count in successes.values()), successes
+
+
 def test_tables_name_their_weights_and_come_from_recorded_runs(smoke_run):
     rpe = pd.read_csv(smoke_run / "results/table_rpe.csv")
     ran = rpe[~rpe["weights"].str.startswith("not run:")]
