@@ -33,3 +33,4 @@ def scene_of(sequence: str) -> str:
 
 # The environment variable naming the jobs' fork server's socket (einexus.worker), read by every command
 WORKER_ENV_VAR = "EINEXUS_WORKER"
+PRESET_ENV_VAR = "EINEXUS_PRESET"  # the run's scale preset, set by common.smk for every job

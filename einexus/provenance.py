@@ -1,15 +1,18 @@
-"""What produced a result: package version, git commit (and whether the tree was dirty), config hash, seed."""
+"""What produced a result: package version, git commit (and whether the tree was dirty), config hash, seed and
+the scale preset (a smoke table must not pass for a real one)."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 from pathlib import Path
 
 from einexus import __version__
 from einexus.config import config_hash
 from einexus.errors import DataError
+from einexus.names import PRESET_ENV_VAR
 
-FIELDS = ("einexus_version", "git_commit", "git_dirty", "config_hash", "seed")
+FIELDS = ("einexus_version", "git_commit", "git_dirty", "config_hash", "seed", "preset")
 
 
 def _git(*args: str, cwd: Path) -> str | None:
@@ -30,6 +33,11 @@ def git_state(cwd: str | Path = ".") -> tuple[str, bool]:
     return commit, bool(status)
 
 
+def current_preset() -> str:
+    """The preset of the Snakemake run that started this job (``EINEXUS_PRESET``), or ``none`` outside one."""
+    return os.environ.get(PRESET_ENV_VAR, "none")
+
+
 def provenance(config_slice: dict, seed: int | None = None) -> dict[str, str]:
     """Provenance attributes for a result file or an MLflow run."""
     commit, dirty = git_state()
@@ -38,6 +46,7 @@ def provenance(config_slice: dict, seed: int | None = None) -> dict[str, str]:
         "git_commit": commit,
         "git_dirty": str(dirty).lower(),
         "config_hash": config_hash(config_slice),
+        "preset": current_preset(),
     }
     if seed is not None:
         out["seed"] = str(seed)

@@ -3,6 +3,13 @@
 The database and every experiment are created once, in Snakemake's main process (``onstart``): a fresh
 sqlite store migrated by parallel jobs crashes, and a parallel ``set_experiment`` can file runs under
 Default. Jobs look their experiment up by name and pass its id; writes to a locked database are retried.
+
+What ``mlflow ui`` needs to compare runs: each experiment has a description and is marked as classic model
+development (MLflow 3 otherwise opens an experiment on its GenAI onboarding page). Each run is named after
+its output, so that a name is unique and says the dataset, and carries ``dataset`` and ``preset`` params.
+The runs of one stage share the names that its ablations are compared by (``SHARED_PARAMS``; ``none`` where
+one does not apply). A rerun of the same output tags the runs it replaces (``einexus.superseded_by``, and
+``einexus.current`` false), so that a comparison can leave them out: ``tags.einexus.current = 'true'``.
 """
 
 from __future__ import annotations
@@ -10,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import re
 import signal
 import threading
 import time
@@ -20,6 +28,28 @@ from typing import Any, TypeVar
 from einexus.io import write_text_atomic
 
 STAGES = ("data", "benchmark", "extractors", "lfd", "baselines", "matcher", "evaluate", "tables")
+DESCRIPTIONS = {
+    "data": "Synthetic or downloaded recordings, and their rectification into normalised sequences.",
+    "benchmark": "The MVSEC-RPE and EC-RPE pairs, and LightGlue's training pairs.",
+    "extractors": "The frozen image extractors E_I (trained here or official weights), and their outputs "
+    "cached as distillation targets.",
+    "lfd": "Local Feature Distillation: one run per event extractor E_E (student); compare the ablations by "
+    "extractor, representation, dt_ms and losses.",
+    "baselines": "The video-reconstruction baselines (E2VID+, HyperE2VID, FireNet): their training and "
+    "reconstructions.",
+    "matcher": "LightGlue trainings (f.s., f.t.) and the released matchers as evaluated.",
+    "evaluate": "One run per evaluation (RPE, similarity, MMA/HE): compare by extractor, method, task, "
+    "representation, dt_ms and infer_dt_ms.",
+    "tables": "The tables and figures of the paper, each built from the runs its rows name.",
+}
+# the names a stage's runs are compared by in `mlflow ui`: every run of the stage has them
+SHARED_PARAMS = {
+    "lfd": ("extractor", "representation", "dt_ms", "losses", "weights_source"),
+    "evaluate": ("extractor", "method", "task", "representation", "dt_ms", "infer_dt_ms"),
+}
+EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
+SUPERSEDED_TAG, CURRENT_TAG = "einexus.superseded_by", "einexus.current"
+DATASET_OF_TOKEN = {"mvsec": "mvsec", "ec": "ec", "evimo2": "rig"}
 DEFAULT_URI = "sqlite:///mlflow.db"
 T = TypeVar("T")
 
@@ -74,7 +104,27 @@ def init_tracking(artifact_root: str | Path, stages: tuple[str, ...] = STAGES) -
             ids[stage] = client.create_experiment(stage, artifact_location=(root / stage).as_uri())
         else:
             ids[stage] = exp.experiment_id
+        tags = {**EXPERIMENT_KIND, "mlflow.note.content": DESCRIPTIONS.get(stage, stage)}
+        for key, value in tags.items():
+            client.set_experiment_tag(ids[stage], key, value)
     return ids
+
+
+def dataset_of(output: str | Path) -> str:
+    """The dataset an output belongs to, from its path (``data/rectified/ec/...``, ``table_ec_rpe``):
+    mvsec, ec or rig; outputs that name none (image extractors, reconstruction training, MVSEC's tables
+    and figures) are MVSEC's."""
+    path = Path(output)
+    with contextlib.suppress(ValueError):  # the workflow's own outputs are relative to its directory
+        path = path.resolve().relative_to(Path.cwd().resolve())
+    tokens = re.split(r"[/_.\-]", str(path))
+    found = [DATASET_OF_TOKEN[t] for t in tokens if t in DATASET_OF_TOKEN]
+    return found[0] if found else "mvsec"
+
+
+def run_name_of(run_id_path: str | Path) -> str:
+    """A run's name: its output, the path its ``<output>.run_id`` sidecar belongs to."""
+    return str(run_id_path).removesuffix(".run_id")
 
 
 def _flatten(params: dict, prefix: str = "") -> dict[str, str]:
@@ -133,12 +183,26 @@ class JobRun:
         retry(self._client.log_artifact, self.run_id, str(path), subdir)
 
 
+def _supersede(client: Any, experiment_id: str, name: str, run_id: str) -> None:
+    """Tag the earlier runs of the same output as replaced by ``run_id``; this one is the current one."""
+    earlier = retry(client.search_runs, [experiment_id], filter_string=f"attributes.run_name = '{name}'")
+    for run in earlier:
+        if run.info.run_id != run_id and SUPERSEDED_TAG not in run.data.tags:
+            retry(client.set_tag, run.info.run_id, SUPERSEDED_TAG, run_id)
+            retry(client.set_tag, run.info.run_id, CURRENT_TAG, "false")
+    retry(client.set_tag, run_id, CURRENT_TAG, "true")
+
+
 @contextlib.contextmanager
 def job_run(
     stage: str, name: str, params: dict, tags: dict[str, str], run_id_path: str | Path
 ) -> Iterator[JobRun]:
-    """One MLflow run for one job: FINISHED with its id written beside the output, or FAILED."""
+    """One MLflow run for one job: FINISHED with its id written beside the output, or FAILED.
+
+    ``name`` (the job's short name) becomes the ``job`` param; the run is named after its output."""
     import mlflow
+
+    from einexus.provenance import current_preset
 
     client = mlflow.MlflowClient(tracking_uri=tracking_uri())
     exp = retry(client.get_experiment_by_name, stage)
@@ -146,12 +210,16 @@ def job_run(
         experiment_id = retry(client.create_experiment, stage)
     else:
         experiment_id = exp.experiment_id
-    run = retry(client.create_run, experiment_id, run_name=name, tags={"stage": stage, **tags})
+    run_name = run_name_of(run_id_path)
+    run = retry(client.create_run, experiment_id, run_name=run_name, tags={"stage": stage, **tags})
     run_id = run.info.run_id
     handle = JobRun(client, run_id)
+    shared = {key: "none" for key in SHARED_PARAMS.get(stage, ())}
+    identity = {"job": name, "dataset": dataset_of(run_name), "preset": current_preset()}
     with _terminate_as_exit():
         try:
-            flat = _flatten(params)
+            flat = {**shared, **_flatten(params), **identity}
+            flat.update({k: "none" for k, v in flat.items() if v == "None"})
             items = [mlflow.entities.Param(k, v) for k, v in flat.items()]
             for start in range(0, len(items), 100):
                 retry(client.log_batch, run_id, params=items[start : start + 100])
@@ -160,6 +228,7 @@ def job_run(
             retry(client.set_terminated, run_id, "FAILED")
             raise
         retry(client.set_terminated, run_id, "FINISHED")
+        _supersede(client, experiment_id, run_name, run_id)
         write_text_atomic(run_id_path, run_id + "\n")
 
 

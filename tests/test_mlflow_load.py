@@ -89,11 +89,11 @@ def test_parallel_jobs_lose_nothing(store, tmp_path):
     assert [p.exitcode for p in procs] == [0] * WORKERS
 
     runs = _runs(store)
-    names = Counter(r.info.run_name for r in runs)
+    names = Counter(r.data.params["job"] for r in runs)  # the run names are the outputs' paths
     status = Counter(r.info.status for r in runs)
     expected = {f"load {w}-{r}" for w in range(WORKERS) for r in range(RUNS)}
     stored = _metric_rows(tmp_path / "mlflow.db")
-    short = [r.info.run_name for r in runs if stored[r.info.run_id] != PER_RUN]
+    short = [r.data.params["job"] for r in runs if stored[r.info.run_id] != PER_RUN]
     counts = {
         "expected": len(expected),
         "recorded": len(runs),
@@ -110,10 +110,10 @@ def test_parallel_jobs_lose_nothing(store, tmp_path):
     assert counts["recorded"] == counts["expected"] == WORKERS * RUNS
     assert counts["lost"] == 0 and counts["duplicated"] == 0 and counts["RUNNING"] == 0
     assert counts["FINISHED"] == WORKERS * RUNS - 1 and counts["FAILED"] == 1
-    assert [r.info.run_name for r in runs if r.info.status == "FAILED"] == ["load {}-{}".format(*CRASH)]
+    assert [r.data.params["job"] for r in runs if r.info.status == "FAILED"] == ["load {}-{}".format(*CRASH)]
     assert counts["metrics recorded"] == counts["metrics expected"] and not short, short
     # each finished job wrote its run id beside its output; the crashed one did not
-    finished = {r.info.run_name: r.info.run_id for r in runs if r.info.status == "FINISHED"}
+    finished = {r.data.params["job"]: r.info.run_id for r in runs if r.info.status == "FINISHED"}
     written = {p.name.removesuffix(".run_id"): p.read_text().strip() for p in tmp_path.glob("*.run_id")}
     assert written == finished
 

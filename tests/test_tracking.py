@@ -60,9 +60,10 @@ def test_job_run_finished_writes_run_id_and_logs(store):
     r = client().get_run(run.run_id)
     assert r.info.status == "FINISHED"
     assert r.info.experiment_id == ids["benchmark"]
-    assert r.info.run_name == "pairs"
+    assert r.info.run_name == str(root / "out" / "pairs")  # the output: unique, and it names the dataset
     assert r.data.tags["stage"] == "benchmark" and r.data.tags["preset"] == "unit"
-    assert r.data.params == {"seed": "3", "pairs.num_pairs": "10", "pairs.overlap.min": "0.4"}
+    identity = {"job": "pairs", "dataset": "mvsec", "preset": "none"}  # no preset outside a Snakemake run
+    assert r.data.params == {"seed": "3", "pairs.num_pairs": "10", "pairs.overlap.min": "0.4", **identity}
     assert r.data.metrics["num_pairs"] == 10.0
     history = sorted(client().get_metric_history(run.run_id, "overlap"), key=lambda m: m.step)
     assert [m.step for m in history] == list(range(1200))
@@ -136,3 +137,52 @@ def test_retry_only_on_lock_errors(monkeypatch):
     with pytest.raises(RuntimeError, match="busy"):
         tracking.retry(always_busy, attempts=4)
     assert len(calls) == 4  # gives up after the last attempt and re-raises
+
+
+def test_experiments_open_on_their_runs_table_and_say_what_they_hold(store):
+    """MLflow 3 opens an experiment without a kind on its GenAI onboarding page, not on the runs."""
+    _, ids = store
+    for stage, exp_id in ids.items():
+        tags = client().get_experiment(exp_id).tags
+        assert tags["mlflow.experimentKind"] == "custom_model_development"
+        assert tags["mlflow.note.content"] == tracking.DESCRIPTIONS[stage]
+
+
+def test_a_rerun_of_the_same_output_marks_the_run_it_replaces(store):
+    root, _ = store
+    out = root / "results" / "eval" / "ec" / "rpe.csv.run_id"
+    with tracking.job_run("benchmark", "ec_rpe", {}, {}, out) as first:
+        pass
+    with tracking.job_run("benchmark", "ec_rpe", {}, {}, out) as second:
+        pass
+    old, new = client().get_run(first.run_id), client().get_run(second.run_id)
+    assert old.info.run_name == new.info.run_name == str(out).removesuffix(".run_id")
+    assert (
+        old.data.tags["einexus.superseded_by"] == second.run_id
+        and old.data.tags["einexus.current"] == "false"
+    )
+    assert new.data.tags["einexus.current"] == "true" and "einexus.superseded_by" not in new.data.tags
+    assert new.data.params["dataset"] == "ec" and new.data.params["job"] == "ec_rpe"
+
+
+def test_a_stages_compared_names_are_on_every_run_none_where_they_do_not_apply(tmp_path, monkeypatch):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    monkeypatch.chdir(tmp_path)
+    previous = mlflow.get_tracking_uri()
+    tracking.init_tracking(tmp_path / "artifacts", stages=("evaluate",))
+    try:
+        with tracking.job_run(
+            "evaluate", "inference_time", {"task": "timing", "k": None}, {}, "t.run_id"
+        ) as run:
+            pass
+    finally:
+        mlflow.set_tracking_uri(previous)
+    params = (
+        mlflow.MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+        .get_run(run.run_id)
+        .data.params
+    )
+    assert params["task"] == "timing" and params["k"] == "none"
+    assert {key: params[key] for key in ("representation", "dt_ms", "infer_dt_ms")} == dict.fromkeys(
+        ("representation", "dt_ms", "infer_dt_ms"), "none"
+    )

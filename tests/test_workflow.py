@@ -72,6 +72,7 @@ def test_provenance_command_prints_what_the_tables_run_recorded(smoke_run):
     assert printed["status"] == "FINISHED" and printed["stage"] == "tables"
     assert printed["einexus_version"] and len(printed["config_hash"]) >= 8 and printed["seed"] == "0"
     assert printed["git_dirty"] in ("true", "false")
+    assert printed["preset"] == "smoke"
     missing = subprocess.run(
         [sys.executable, "-m", "einexus", "provenance", "config.yaml"],
         cwd=smoke_run, capture_output=True, text=True, env=_mlflow_env(smoke_run),
@@ -110,6 +111,47 @@ def test_lfd_runs_share_the_param_names_that_ablations_are_compared_by(smoke_run
     assert {p["losses"] for p in params.values()} == {"score", "feats+score+desc"}
     assert {p["representation"] for p in params.values()} == {"voxel", "stack"}
     assert {p["dt_ms"] for p in params.values()} == {"40", "200", "400"}
+
+
+def test_mlflow_ui_can_compare_the_runs(smoke_run):
+    """What `mlflow ui` needs: experiments that open on their runs table and say what they hold; runs
+    named after their outputs (unique, naming the dataset) with their dataset and preset; the names a
+    stage's ablations are compared by on every run of the stage; and a forced rerun marking what it
+    replaces."""
+    import mlflow
+
+    from einexus.tracking import SHARED_PARAMS, STAGES
+
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{smoke_run / 'mlflow.db'}")
+    experiments = {e.name: e for e in client.search_experiments()}
+    for stage in STAGES:
+        tags = experiments[stage].tags
+        assert tags.get("mlflow.experimentKind") == "custom_model_development", stage
+        assert tags.get("mlflow.note.content"), stage
+    runs = {s: client.search_runs([experiments[s].experiment_id], max_results=5000) for s in STAGES}
+    for stage, stage_runs in runs.items():
+        current = [r for r in stage_runs if r.data.tags.get("einexus.current") == "true"]
+        names = [r.info.run_name for r in current]
+        assert len(names) == len(set(names)), stage
+        for run in stage_runs:
+            assert run.data.params["preset"] == "smoke", (stage, run.info.run_name)
+            assert run.data.params["dataset"] in ("mvsec", "ec", "rig"), (stage, run.info.run_name)
+            assert set(SHARED_PARAMS.get(stage, ())) <= set(run.data.params), (stage, run.info.run_name)
+    students = {r.info.run_name: r.data.params["dataset"] for r in runs["lfd"]}
+    assert students["models/lfd/evimo2/superpoint/voxel_dt400_feats+score+desc.pt"] == "rig"
+    assert students["models/lfd/mvsec/superpoint/voxel_dt400_feats+score+desc.pt"] == "mvsec"
+    assert students["models/lfd/ec/superpoint/voxel_dt40_feats+score+desc.pt"] == "ec"
+
+    table = "results/table_rpe.csv"
+    before = (smoke_run / f"{table}.run_id").read_text().strip()
+    proc = run_snakemake(smoke_run, table, flags=("--forcerun", table))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    after = (smoke_run / f"{table}.run_id").read_text().strip()
+    assert after != before
+    replaced, current = client.get_run(before).data.tags, client.get_run(after).data.tags
+    assert replaced["einexus.superseded_by"] == after and replaced["einexus.current"] == "false"
+    assert current["einexus.current"] == "true" and "einexus.superseded_by" not in current
+    assert "with the `smoke` preset" in (smoke_run / "results/table_rpe.md").read_text()
 
 
 EXTRACTOR_NAMES = ("SuperPoint", "SiLK", "DISK")

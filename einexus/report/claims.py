@@ -656,6 +656,7 @@ def markdown_claims(
     resamples: int,
     items: dict[str, str],
     missing_references: Sequence[str] = (),
+    preset: str = "none",
 ) -> str:
     """The claims table in Markdown, under a short header saying what a verdict means and how it is drawn.
 
@@ -664,6 +665,8 @@ def markdown_claims(
     tally = ", ".join(f"{int((df['verdict'] == v).sum())} {v}" for v in VERDICTS)
     head = [
         "# The paper's claims, tested on this run",
+        "",
+        f"Built with the `{preset}` preset.",
         "",
         f"Each row compares method A with method B on one metric; Δ is A's advantage over B (A − B for "
         "AUC@20 and Repeatability, B − A for VDD and VDA, so positive favours A), with a "

@@ -522,15 +522,17 @@ def markdown_document(
     extra_note: str = "",
     percent_aucs: bool = True,
     metrics: tuple[str, ...] = (),
+    preset: str = "none",
 ) -> str:
     """Title, a short note (units, where the numbers come from, ``extra_note``), the table, then the
     numbered list of the rows' weights (``weights_footnotes``).
 
     ``runs_file``: where each row's MLflow run id is (else the table's ``run_id`` column); ``metrics``: the
-    columns whose empty cells read ``n/a``."""
+    columns whose empty cells read ``n/a``; ``preset``: the scale preset the table was built at."""
     where = f"`{runs_file}`" if runs_file else "`run_id`"
     note = [
-        f"Reproduced on `{dataset}`; each row is an evaluation run, named (MLflow) in {where}. "
+        f"Reproduced on `{dataset}` with the `{preset}` preset; each row is an evaluation run, named "
+        f"(MLflow) in {where}. "
         "Cells read `reproduced (paper)` where the paper reports that row, else just `reproduced`.",
         "A row's `weights` `[k]` is the k-th entry of the list under the table." if "weights" in df else "",
     ]
@@ -565,6 +567,7 @@ def write_table(
     out_md: Path,
     out_runs: Path,
     not_run: tuple[NotRun, ...] = (),
+    preset: str = "none",
 ) -> pd.DataFrame:
     """Build table ``name`` and write its CSV, Markdown and runs CSV atomically; returns it with ``run_id``.
 
@@ -577,6 +580,8 @@ def write_table(
     policy = tuple(sorted({s.count_failures for s in summaries if s.count_failures}))
     note = " ".join(n for n in (spec.note, SIMILARITY_FAILURES if spec.task == "similarity" else "") if n)
     dataset = summaries[0].dataset
-    text = markdown_document(spec.title, table, dataset, policy, out_runs.name, note, metrics=spec.metrics)
+    text = markdown_document(
+        spec.title, table, dataset, policy, out_runs.name, note, metrics=spec.metrics, preset=preset
+    )
     write_text_atomic(out_md, text)
     return df

@@ -84,7 +84,7 @@ def claims_step(
         claims = enumerate_claims(evaluations, missing, refs)
         df = build_claims(claims, seed, resamples)
         absent = [name for name, table in refs.items() if table is None]
-        text = markdown_claims(df, seed, resamples, item_counts(evaluations), absent)
+        text = markdown_claims(df, seed, resamples, item_counts(evaluations), absent, prov["preset"])
         write_csv(claim_runs(claims), out_runs)
         write_csv(df, out_csv)
         write_text_atomic(out_md, text)

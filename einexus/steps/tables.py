@@ -31,7 +31,7 @@ def table_step(
     prov = provenance(params, params.get("seed"))
     with job_run("tables", table, params, {"rule": f"table_{table}", **prov}, run_id) as run:
         rows = load_summaries(summaries, task=spec.task)
-        df = write_table(table, rows, Path(out_csv), Path(out_md), Path(out_runs), missing)
+        df = write_table(table, rows, Path(out_csv), Path(out_md), Path(out_runs), missing, prov["preset"])
         run.log_metrics(
             {"num_rows": len(df), "num_paper_rows": int(df[spec.paper_metrics[0] + "_paper"].notna().sum())}
         )

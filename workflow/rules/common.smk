@@ -10,7 +10,7 @@ from einexus import __version__
 from einexus.config import check_weight_files, ec_view, resolve
 from einexus.errors import ConfigError
 from einexus.names import BASELINE_DISPLAY_NAMES, EC_TEXT_FILES, EXTRACTORS, TRAINABLE_BASELINES, scene_of
-from einexus.names import LIGHTGLUE_INITS
+from einexus.names import LIGHTGLUE_INITS, PRESET_ENV_VAR
 
 try:
     CFG = resolve(
@@ -22,6 +22,8 @@ try:
 except ConfigError as err:
     raise SystemExit(f"einexus: {err}")
 
+# Every job records the run's preset (MLflow params, provenance, the tables' headers).
+os.environ[PRESET_ENV_VAR] = CFG["preset"]
 # Jobs inherit this; a tracking server exported by the user wins over the config's sqlite file.
 os.environ.setdefault("MLFLOW_TRACKING_URI", CFG["mlflow"]["tracking_uri"])
 MLFLOW_ARTIFACTS = CFG["mlflow"]["artifact_root"]
