@@ -39,7 +39,6 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch.profiler import ProfilerActivity, profile  # noqa: E402
 
-from einexus.evaluate.metrics import estimate_relative_pose  # noqa: E402
 from einexus.events import voxel_grid  # noqa: E402
 from einexus.features import (  # noqa: E402
     DetectionConfig,
@@ -49,6 +48,7 @@ from einexus.features import (  # noqa: E402
     image_features,
     model_outputs,
 )
+from einexus.metrics import estimate_relative_pose  # noqa: E402
 from einexus.models.event_extractor import EventExtractor  # noqa: E402
 from einexus.models.lightglue import LightGlueMatcher, layer_outputs, new_lightglue  # noqa: E402
 from einexus.models.reconstruction import build_reconstructor  # noqa: E402

@@ -18,9 +18,9 @@ from tqdm import tqdm
 
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError
-from einexus.evaluate.metrics import estimate_relative_pose, pose_error_deg
 from einexus.geometry import grid_pixels, overlap_score, relative_pose, warp_with_depth
 from einexus.io import atomic_path
+from einexus.metrics import estimate_relative_pose, pose_error_deg
 
 MIN_BASELINE_M = 1e-6
 POSE_COLUMNS = [f"T_0to1_{r}{c}" for r in range(4) for c in range(4)]

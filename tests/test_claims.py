@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 from einexus.errors import DataError, EinexusError
-from einexus.evaluate.metrics import error_auc
 from einexus.evaluate.summary import SIMILARITY_MEANS, summarize, summary_metrics
+from einexus.metrics import error_auc
 from einexus.report import claims as C
 from einexus.report.summaries import read_summary
 

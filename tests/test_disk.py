@@ -18,7 +18,7 @@ import torch
 from kornia.feature import DISK as KorniaDISK
 
 from einexus.errors import DataError, EinexusError
-from einexus.evaluate.metrics import points_in_image, repeatability, warp_points_homography
+from einexus.metrics import points_in_image, repeatability, warp_points_homography
 from einexus.models import bundled_weights
 from einexus.models.bundled_weights import INSTALL_COMMAND, SHA256, bundled_weight_path, file_sha256
 from einexus.models.checkpoints import OUTPUT_KEYS, ImageExtractor

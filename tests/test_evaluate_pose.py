@@ -9,11 +9,11 @@ import pandas as pd
 import pytest
 import torch
 
-from einexus.evaluate.metrics import estimate_relative_pose
 from einexus.evaluate.pose import METRIC_COLUMNS, evaluate_pair
 from einexus.evaluate.summary import SUMMARY_COLUMNS, summarize, summary_metrics
 from einexus.features import Features, MatcherConfig
 from einexus.geometry import make_pose
+from einexus.metrics import estimate_relative_pose
 
 torch.set_num_threads(1)
 

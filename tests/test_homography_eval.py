@@ -10,11 +10,11 @@ import pandas as pd
 import pytest
 import torch
 
+from einexus.data.homographies import ViewPair
 from einexus.data.sequence import SequenceWriter
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate import homography as hg
 from einexus.models.registry import load_image_extractor
-from einexus.train.homographies import ViewPair
 from einexus.train.image_extractor import initial_model
 
 EASY = {

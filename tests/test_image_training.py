@@ -11,8 +11,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from einexus.train import image_extractor as ie
-from einexus.train.homographies import (
+from einexus.data.homographies import (
     HomographyRanges,
     PhotometricNoise,
     centred_views,
@@ -22,6 +21,7 @@ from einexus.train.homographies import (
     sample_view_pair,
     warp_view,
 )
+from einexus.train import image_extractor as ie
 
 RANGES = HomographyRanges(max_rotation_deg=30.0, scale=(0.8, 1.25), max_perspective=0.1, max_translation=0.1)
 NONE = HomographyRanges(max_rotation_deg=0.0, scale=(1.0, 1.0), max_perspective=0.0, max_translation=0.0)

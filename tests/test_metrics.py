@@ -1,4 +1,4 @@
-"""Hand-computed checks of einexus.evaluate.metrics (every expected value is worked out in a comment)."""
+"""Hand-computed checks of einexus.metrics (every expected value is worked out in a comment)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from einexus.evaluate import metrics as m
+from einexus import metrics as m
 
 
 def rot_z(deg: float) -> np.ndarray:

@@ -28,7 +28,14 @@ import numpy as np
 import pandas as pd
 import torch
 
-from einexus.evaluate.metrics import (
+from einexus.data.homographies import (
+    HomographyRanges,
+    PhotometricNoise,
+    ViewPair,
+    photometric_noise,
+    sample_view_pair,
+)
+from einexus.metrics import (
     estimate_homography,
     homography_corner_error,
     match_errors,
@@ -38,13 +45,6 @@ from einexus.models.checkpoints import ImageExtractor
 from einexus.models.keypoints import detect, sample_descriptors
 from einexus.models.matchers import mutual_nearest_neighbours
 from einexus.models.scores import detection_scores
-from einexus.train.homographies import (
-    HomographyRanges,
-    PhotometricNoise,
-    ViewPair,
-    photometric_noise,
-    sample_view_pair,
-)
 
 OPENCV_METHODS = ("sift", "orb")
 

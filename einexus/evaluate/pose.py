@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from einexus.evaluate.metrics import estimate_relative_pose, inlier_ratio, pose_error_deg
 from einexus.features import Features, MatcherConfig
+from einexus.metrics import estimate_relative_pose, inlier_ratio, pose_error_deg
 
 RANSAC_THRESHOLD_PX = 1.0
 

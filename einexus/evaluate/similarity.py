@@ -24,7 +24,8 @@ import math
 
 import numpy as np
 
-from einexus.evaluate.metrics import (
+from einexus.features import Features, MatcherConfig
+from einexus.metrics import (
     descriptor_angle_deg,
     descriptor_distance,
     estimate_homography,
@@ -36,7 +37,6 @@ from einexus.evaluate.metrics import (
     nearest_neighbour_pairs,
     repeatability,
 )
-from einexus.features import Features, MatcherConfig
 
 EPSILONS = (1, 3)
 HOMOGRAPHY_THRESHOLD_PX = 3.0

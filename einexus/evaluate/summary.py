@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from einexus.errors import EinexusError
-from einexus.evaluate.metrics import error_auc, error_ratio
+from einexus.metrics import error_auc, error_ratio
 
 COMMON_COLUMNS = [
     "dataset",

@@ -43,8 +43,8 @@ import numpy as np
 import pandas as pd
 
 from einexus.errors import DataError, EinexusError
-from einexus.evaluate.metrics import error_auc
 from einexus.evaluate.summary import item_errors
+from einexus.metrics import error_auc
 from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS
 from einexus.report.reference import load_reference
 from einexus.report.summaries import Summary

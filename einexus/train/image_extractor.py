@@ -71,17 +71,17 @@ import torch.nn.functional as F
 from torch import Tensor
 from tqdm import tqdm
 
-from einexus.errors import EinexusError
-from einexus.models.checkpoints import ImageExtractor
-from einexus.models.keypoints import sample_descriptors
-from einexus.models.registry import new_image_extractor
-from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
-from einexus.train.homographies import (
+from einexus.data.homographies import (
     HomographyRanges,
     PhotometricNoise,
     photometric_noise,
     sample_view_pair,
 )
+from einexus.errors import EinexusError
+from einexus.models.checkpoints import ImageExtractor
+from einexus.models.keypoints import sample_descriptors
+from einexus.models.registry import new_image_extractor
+from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
 
 TRAINABLE = ("superpoint", "silk")
 SIMILARITY_CHUNK = 1 << 22  # entries of one block of the dense similarity matrix (16 MiB in float32)

@@ -23,9 +23,9 @@ from tqdm import tqdm
 
 from einexus.data.sequence import Sequence
 from einexus.errors import EinexusError
-from einexus.evaluate.metrics import descriptor_angle_deg, nearest_neighbour_pairs, repeatability
 from einexus.events import event_mask, represent
 from einexus.features import extract_features
+from einexus.metrics import descriptor_angle_deg, nearest_neighbour_pairs, repeatability
 from einexus.models.event_extractor import EventExtractor
 from einexus.models.student_io import Student
 from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
