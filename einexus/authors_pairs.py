@@ -18,12 +18,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from einexus.benchmark import PairParams, pair_row, pairs_table
+from einexus.benchmark import PairParams
 from einexus.data import mvsec
 from einexus.data.h5 import check_sorted, open_h5, read, require
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
 from einexus.geometry import overlap_score, relative_pose
+from einexus.pairs_file import pair_row, pairs_table
 
 SOURCE = "ZhonghuaYi/EI-Nexus_official@6451781"
 CROP = (20, 40)  # depth frames dropped at the start and the end of the in-pose-range list

@@ -97,7 +97,7 @@ def _cmd_ec_benchmark(args: argparse.Namespace) -> None:
 
 
 def _cmd_figure_pairs(args: argparse.Namespace) -> None:
-    from einexus.benchmark import read_pairs
+    from einexus.pairs_file import read_pairs
     from einexus.report.figure_pairs import figure_benchmark_pairs
 
     params = _params(args.params)

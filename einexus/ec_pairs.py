@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from einexus.benchmark import pair_row, pairs_table
 from einexus.data.sequence import Sequence
 from einexus.errors import EinexusError
 from einexus.geometry import relative_pose
+from einexus.pairs_file import pair_row, pairs_table
 
 
 @dataclass(frozen=True)

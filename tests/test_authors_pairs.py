@@ -8,10 +8,11 @@ from conftest import shared_file
 from tiny_sequences import write_mvsec_like
 
 from einexus.authors_pairs import authors_indices, authors_pairs, authors_sequences
-from einexus.benchmark import PAIR_FILE_COLUMNS, PairParams, pair_pose
+from einexus.benchmark import PairParams
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
 from einexus.geometry import relative_pose
+from einexus.pairs_file import PAIR_FILE_COLUMNS, pair_pose
 
 PARAMS = PairParams(num_pairs=1, event_dt_s=0.4, pairs="authors")
 FIRST_INSIDE = 2  # write_mvsec_like: raw depth frames from 2 on lie inside the pose range

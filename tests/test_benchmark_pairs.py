@@ -16,20 +16,18 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from einexus.benchmark import (
-    POSE_COLUMNS,
     PairParams,
     Reliability,
     SequenceViews,
     benchmark_pairs,
     candidates,
-    read_pairs,
     reliability_check,
     training_pairs,
-    write_pairs,
 )
 from einexus.data.sequence import Sequence, SequenceWriter
 from einexus.errors import DataError
 from einexus.geometry import make_pose
+from einexus.pairs_file import POSE_COLUMNS, read_pairs, write_pairs
 
 W, H = 64, 48
 K = np.array([[50.0, 0.0, 31.5], [0.0, 50.0, 23.5], [0.0, 0.0, 1.0]])

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from einexus.benchmark import PAIR_FILE_COLUMNS, pair_pose, read_pairs, write_pairs
 from einexus.data.sequence import Sequence, SequenceWriter
 from einexus.ec_pairs import ECPairParams, candidates, ec_pairs, usable_frames
 from einexus.errors import EinexusError
 from einexus.geometry import relative_pose
+from einexus.pairs_file import PAIR_FILE_COLUMNS, pair_pose, read_pairs, write_pairs
 
 N = 120  # frames at 24 Hz from t = 0
 FRAME_T = np.arange(N) / 24.0

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 from tiny_sequences import write_tiny_pairs, write_tiny_sequence
 
-from einexus.benchmark import read_pairs
+from einexus.pairs_file import read_pairs
 from einexus.report.figure_lfd_steps import plot_lfd_steps
 from einexus.report.figure_lightglue_steps import plot_curve
 from einexus.report.figure_nms_topk import plot_nms_topk

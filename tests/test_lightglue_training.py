@@ -7,12 +7,12 @@ import pandas as pd
 import pytest
 import torch
 
-from einexus.benchmark import POSE_COLUMNS
 from einexus.errors import EinexusError
 from einexus.features import Features
 from einexus.geometry import make_pose
 from einexus.gt_matches import IGNORE, UNMATCHED
 from einexus.models.lightglue import new_lightglue
+from einexus.pairs_file import POSE_COLUMNS
 from einexus.train.lightglue import LightGlueParams, match_precision_recall, train_lightglue
 from einexus.train.lightglue_data import PairSet, build_pair_set, pad_features, select_training_pairs
 

@@ -20,9 +20,9 @@ import pytest
 import yaml
 from conftest import FIRENET_WEIGHTS, ROOT, run_snakemake, smoke_workdir
 
-from einexus.benchmark import POSE_COLUMNS, read_pairs
 from einexus.data.sequence import Sequence
 from einexus.geometry import is_rotation
+from einexus.pairs_file import POSE_COLUMNS, read_pairs
 
 
 def test_pairs_file(smoke_run):

@@ -9,12 +9,12 @@ import numpy as np
 import pandas as pd
 import torch
 
-from einexus.benchmark import POSE_COLUMNS, write_pairs
 from einexus.data.sequence import Sequence, SequenceWriter
 from einexus.geometry import make_pose, relative_pose
 from einexus.models.event_extractor import EventExtractor
 from einexus.models.registry import new_image_extractor, save_image_extractor
 from einexus.models.student_io import StudentInfo, save_student
+from einexus.pairs_file import POSE_COLUMNS, write_pairs
 
 W, H = 64, 48
 K = np.array([[50.0, 0.0, 31.5], [0.0, 50.0, 23.5], [0.0, 0.0, 1.0]])

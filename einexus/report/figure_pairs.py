@@ -14,11 +14,11 @@ import pandas as pd  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from einexus.benchmark import pair_pose  # noqa: E402
 from einexus.data.sequence import Sequence  # noqa: E402
 from einexus.events import voxel_grid  # noqa: E402
 from einexus.geometry import grid_pixels, warp_with_depth  # noqa: E402
 from einexus.io import atomic_path  # noqa: E402
+from einexus.pairs_file import pair_pose  # noqa: E402
 
 LINE, END = "limegreen", "darkgreen"  # a correspondence and its two ends
 GRID_PX = 8  # the event view's pixels that may get a correspondence: every 8th in x and y

@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from einexus.authors_pairs import SOURCE, authors_pairs
-from einexus.benchmark import PairParams, SequenceViews, benchmark_pairs, training_pairs, write_pairs
+from einexus.benchmark import PairParams, SequenceViews, benchmark_pairs, training_pairs
 from einexus.data.sequence import Sequence
 from einexus.ec_pairs import ECPairParams, ec_pairs
 from einexus.errors import EinexusError
+from einexus.pairs_file import write_pairs
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 

@@ -35,7 +35,6 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from einexus.benchmark import POSE_COLUMNS, pair_pose, read_pairs
 from einexus.data.sequence import Sequence, open_sequences
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate import pose, similarity
@@ -54,6 +53,7 @@ from einexus.models.matcher_io import MatcherInfo, load_matcher
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import StudentInfo, load_student
 from einexus.names import BASELINE_DISPLAY_NAMES
+from einexus.pairs_file import POSE_COLUMNS, pair_pose, read_pairs
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from einexus.benchmark import pair_pose
 from einexus.gt_matches import ground_truth_matches
 from einexus.names import EXTRACTOR_DISPLAY_NAMES
+from einexus.pairs_file import pair_pose
 from einexus.report.figure_matches import MatchPanel, match_labels, plot_matches
 from einexus.report.figure_pairs import event_image
 from einexus.steps.evaluate import open_rpe

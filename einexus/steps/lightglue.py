@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from einexus.benchmark import read_pairs
 from einexus.data.sequence import Sequence, open_sequences
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.image_store import ImageFeatureStore, write_event_features, write_image_features
@@ -31,6 +30,7 @@ from einexus.models.matcher_io import MatcherInfo, load_matcher, save_matcher
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import load_student
 from einexus.names import TRAINED_LIGHTGLUE_INITS
+from einexus.pairs_file import read_pairs
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 from einexus.train.lightglue import LightGlueParams, Validation, train_lightglue

@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from einexus.benchmark import pair_pose
 from einexus.data.sequence import EventWindow, Sequence, open_sequences
 from einexus.evaluate import pose, similarity
 from einexus.evaluate.summary import summarize
@@ -31,6 +30,7 @@ from einexus.features import (
     student_event_outputs,
 )
 from einexus.io import write_csv
+from einexus.pairs_file import pair_pose
 from einexus.provenance import provenance
 from einexus.report.figure_nms_topk import plot_nms_topk
 from einexus.report.reference import load_reference

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from einexus.benchmark import pair_pose
 from einexus.data.sequence import Sequence
 from einexus.errors import EinexusError
 from einexus.features import Features
 from einexus.gt_matches import IGNORE, ground_truth_matches
+from einexus.pairs_file import pair_pose
 
 
 def select_training_pairs(pairs: pd.DataFrame, num_pairs: int, frame_stride: int, seed: int) -> pd.DataFrame:
