@@ -21,10 +21,8 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import importlib
 import json
 import os
-import pkgutil
 import select
 import shutil
 import signal
@@ -40,11 +38,6 @@ from pathlib import Path
 
 from einexus.names import WORKER_ENV_VAR as ENV_VAR
 
-# what the step modules import, and what a job's first MLflow call imports (its sqlite store and migrations)
-PRELOAD = (
-    *("numpy", "torch", "mlflow", "cv2", "kornia", "h5py", "pandas", "numba", "matplotlib.pyplot"),
-    *("mlflow.store.tracking.sqlalchemy_store", "alembic.script", "alembic.migration"),
-)
 FORWARDED_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 _HEADER = struct.Struct("!I")
 _FOLDER_PREFIX = "einexus-worker-"  # start_worker's socket folder, which the server removes
@@ -171,25 +164,9 @@ def _run_child(request: dict, fds: list[int], run: Runner) -> None:
         os._exit(status)
 
 
-def preload() -> None:
-    """Import what jobs import, so that each forked child starts with it (imports only: no threads yet)."""
-    for name in PRELOAD:
-        importlib.import_module(name)
-    import einexus.cli
-    import einexus.steps
-
-    for module in pkgutil.iter_modules(einexus.steps.__path__):
-        importlib.import_module(f"einexus.steps.{module.name}")
-    einexus.cli.build_parser()
-
-
-def serve(path: str, owner: int, run: Runner | None = None) -> None:
-    """Serve jobs on the socket ``path`` until process ``owner`` (the Snakemake run) is gone, or SIGTERM."""
-    if run is None:
-        from einexus.cli import run as run_cli
-
-        preload()
-        run = run_cli
+def serve(path: str, owner: int, run: Runner) -> None:
+    """Serve jobs on the socket ``path`` until process ``owner`` (the Snakemake run) is gone, or SIGTERM;
+    each job is ``run(argv)`` in a forked child (the CLI's, given by ``einexus.worker_main``)."""
     stopping = False
 
     def stop(signum: int, frame: object) -> None:
@@ -291,7 +268,7 @@ def start_worker(log: str | Path) -> str:
     env = dict(os.environ, OMP_NUM_THREADS="1")
     with open(log, "w") as out:
         process = subprocess.Popen(
-            [sys.executable, "-m", "einexus.worker", path, str(os.getpid())],
+            [sys.executable, "-m", "einexus.worker_main", path, str(os.getpid())],
             env=env,
             stdin=subprocess.DEVNULL,
             stdout=out,
@@ -326,7 +303,3 @@ def stop_worker() -> None:
         with contextlib.suppress(subprocess.TimeoutExpired):
             process.wait(timeout=10)
     shutil.rmtree(os.path.dirname(path), ignore_errors=True)  # a server stopped while importing left it
-
-
-if __name__ == "__main__":
-    serve(sys.argv[1], int(sys.argv[2]))

@@ -61,7 +61,7 @@ def write_tiny_sequence(path: Path, name: str, seed: int) -> Path:
 
 
 def write_tiny_pairs(path: Path, seqs: list[Path], index_pairs: list[tuple[int, int]]) -> Path:
-    """A pairs file (``benchmark.write_pairs`` layout) with the frame pairs ``(i, j)`` of every sequence."""
+    """A pairs file (``pairs_file.write_pairs`` layout) with the frame pairs ``(i, j)`` of every sequence."""
     rows = []
     for p in seqs:
         with Sequence.open(p) as seq:
