@@ -3,14 +3,13 @@ the scale preset (a smoke table must not pass for a real one)."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 from pathlib import Path
 
 from einexus import __version__
 from einexus.config import config_hash
 from einexus.errors import DataError
-from einexus.names import PRESET_ENV_VAR
+from einexus.tracking import current_preset, recorded_run
 
 FIELDS = ("einexus_version", "git_commit", "git_dirty", "config_hash", "seed", "preset")
 
@@ -33,11 +32,6 @@ def git_state(cwd: str | Path = ".") -> tuple[str, bool]:
     return commit, bool(status)
 
 
-def current_preset() -> str:
-    """The preset of the Snakemake run that started this job (``EINEXUS_PRESET``), or ``none`` outside one."""
-    return os.environ.get(PRESET_ENV_VAR, "none")
-
-
 def provenance(config_slice: dict, seed: int | None = None) -> dict[str, str]:
     """Provenance attributes for a result file or an MLflow run."""
     commit, dirty = git_state()
@@ -56,8 +50,6 @@ def provenance(config_slice: dict, seed: int | None = None) -> dict[str, str]:
 def recorded_provenance(result: str | Path) -> dict[str, str]:
     """The provenance of a result file, read from the MLflow run named in its ``<file>.run_id`` sidecar:
     the run's id, stage, name and status, then ``FIELDS`` as the job recorded them."""
-    from einexus.tracking import recorded_run
-
     sidecar = Path(f"{result}.run_id")
     if not sidecar.is_file():
         raise DataError(result, f"no {sidecar.name} beside it: not a result of the workflow")

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from einexus.io import write_text_atomic
+from einexus.names import PRESET_ENV_VAR
 
 STAGES = ("data", "benchmark", "extractors", "lfd", "baselines", "matcher", "evaluate", "tables")
 DESCRIPTIONS = {
@@ -52,6 +53,11 @@ SUPERSEDED_TAG, CURRENT_TAG = "einexus.superseded_by", "einexus.current"
 DATASET_OF_TOKEN = {"mvsec": "mvsec", "ec": "ec", "evimo2": "rig"}
 DEFAULT_URI = "sqlite:///mlflow.db"
 T = TypeVar("T")
+
+
+def current_preset() -> str:
+    """The preset of the Snakemake run that started this job (``EINEXUS_PRESET``), or ``none`` outside one."""
+    return os.environ.get(PRESET_ENV_VAR, "none")
 
 
 def tracking_uri() -> str:
@@ -201,8 +207,6 @@ def job_run(
 
     ``name`` (the job's short name) becomes the ``job`` param; the run is named after its output."""
     import mlflow
-
-    from einexus.provenance import current_preset
 
     client = mlflow.MlflowClient(tracking_uri=tracking_uri())
     exp = retry(client.get_experiment_by_name, stage)
