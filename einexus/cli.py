@@ -168,7 +168,8 @@ def _cmd_figure_lfd_steps(args: argparse.Namespace) -> None:
 
 
 def _cmd_rpe(args: argparse.Namespace) -> None:
-    from einexus.steps.evaluate import METHOD_SLUGS, rpe_step
+    from einexus.evaluate.jobs import METHOD_SLUGS
+    from einexus.steps.evaluate import rpe_step
 
     rpe_step(
         _params(args.params),
@@ -188,7 +189,8 @@ def _cmd_rpe(args: argparse.Namespace) -> None:
 
 
 def _cmd_similarity(args: argparse.Namespace) -> None:
-    from einexus.steps.evaluate import METHOD_SLUGS, similarity_step
+    from einexus.evaluate.jobs import METHOD_SLUGS
+    from einexus.steps.evaluate import similarity_step
 
     similarity_step(
         _params(args.params),
@@ -299,7 +301,7 @@ def _cmd_download_mvsec_calibration(args: argparse.Namespace) -> None:
 
 
 def _cmd_figure_matches(args: argparse.Namespace) -> None:
-    from einexus.steps.evaluate import METHOD_SLUGS
+    from einexus.evaluate.jobs import METHOD_SLUGS
     from einexus.steps.figure_matches import figure_matches_step
 
     figure_matches_step(

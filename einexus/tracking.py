@@ -50,7 +50,7 @@ SHARED_PARAMS = {
 }
 EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
 SUPERSEDED_TAG, CURRENT_TAG = "einexus.superseded_by", "einexus.current"
-DATASET_OF_TOKEN = {"mvsec": "mvsec", "ec": "ec", "evimo2": "rig"}
+DATASETS = ("mvsec", "ec", "evimo2")  # evimo2: the synthetic depth-aware rig, named as its files are
 DEFAULT_URI = "sqlite:///mlflow.db"
 T = TypeVar("T")
 
@@ -117,14 +117,14 @@ def init_tracking(artifact_root: str | Path, stages: tuple[str, ...] = STAGES) -
 
 
 def dataset_of(output: str | Path) -> str:
-    """The dataset an output belongs to, from its path (``data/rectified/ec/...``, ``table_ec_rpe``):
-    mvsec, ec or rig; outputs that name none (image extractors, reconstruction training, MVSEC's tables
-    and figures) are MVSEC's."""
+    """The dataset an output belongs to, from its path (``data/rectified/ec/...``, ``table_ec_rpe``): mvsec,
+    ec or evimo2 (the rig); outputs that name none (image extractors, reconstruction training, MVSEC's
+    tables and figures) are MVSEC's."""
     path = Path(output)
     with contextlib.suppress(ValueError):  # the workflow's own outputs are relative to its directory
         path = path.resolve().relative_to(Path.cwd().resolve())
     tokens = re.split(r"[/_.\-]", str(path))
-    found = [DATASET_OF_TOKEN[t] for t in tokens if t in DATASET_OF_TOKEN]
+    found = [t for t in tokens if t in DATASETS]
     return found[0] if found else "mvsec"
 
 
@@ -219,10 +219,10 @@ def job_run(
     run_id = run.info.run_id
     handle = JobRun(client, run_id)
     shared = {key: "none" for key in SHARED_PARAMS.get(stage, ())}
-    identity = {"job": name, "dataset": dataset_of(run_name), "preset": current_preset()}
+    identity = {"job": name, "preset": current_preset()}  # a step's own `dataset` param wins over its path's
     with _terminate_as_exit():
         try:
-            flat = {**shared, **_flatten(params), **identity}
+            flat = {**shared, "dataset": dataset_of(run_name), **_flatten(params), **identity}
             flat.update({k: "none" for k, v in flat.items() if v == "None"})
             items = [mlflow.entities.Param(k, v) for k, v in flat.items()]
             for start in range(0, len(items), 100):

@@ -17,7 +17,7 @@ from einexus import tracking
 from einexus.data.reconstructed import Reconstruction
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
-from einexus.evaluate import image_store, pose, similarity
+from einexus.evaluate import image_store, jobs, pose, similarity
 from einexus.evaluate.summary import SUMMARY_COLUMNS
 from einexus.features import DetectionConfig
 from einexus.models.reconstruction import build_reconstructor, save_reconstructor
@@ -108,7 +108,7 @@ def test_rpe_ours_end_to_end(setup):
         o["run_id"],
     )
     items, s, run = check_run(o, "rpe")
-    assert list(items.columns) == steps.PAIR_COLUMNS + pose.METRIC_COLUMNS and len(items) == 12
+    assert list(items.columns) == jobs.PAIR_COLUMNS + pose.METRIC_COLUMNS and len(items) == 12
     first = items[items["view0"] == 1]
     assert (first["status"] == "no_events").all() and np.isinf(first["pose_error"]).all()
     rest = items[items["view0"] != 1]
@@ -255,7 +255,7 @@ def test_similarity_end_to_end_with_the_same_frames_for_every_dt(setup):
             o["run_id"],
         )
         items, s, _ = check_run(o, "similarity")
-        assert list(items.columns) == steps.FRAME_COLUMNS + similarity.METRIC_COLUMNS
+        assert list(items.columns) == jobs.FRAME_COLUMNS + similarity.METRIC_COLUMNS
         assert len(items) == 6 and s["infer_dt_ms"] == dt
         tables[dt] = items
     cols = ["sequence", "image_index"]
@@ -287,13 +287,13 @@ def test_similarity_end_to_end_with_the_same_frames_for_every_dt(setup):
 def test_select_frames_is_even_and_deterministic(setup):
     with Sequence.open(setup["seqs"][0]) as a, Sequence.open(setup["seqs"][1]) as b:
         seqs = {"seq_a": a, "seq_b": b}
-        frames = steps.select_frames(seqs, 4, 0.2)
-        assert frames == steps.select_frames(seqs, 4, 0.2)
+        frames = jobs.select_frames(seqs, 4, 0.2)
+        assert frames == jobs.select_frames(seqs, 4, 0.2)
         eligible = [i for i, t in enumerate(FRAME_T) if t - 0.2 >= a.first_event_t]
         pool = [("seq_a", i) for i in eligible] + [("seq_b", i) for i in eligible]
         assert frames[0] == pool[0] and frames[-1] == pool[-1] and len(set(frames)) == 4
-        assert len(steps.select_frames(seqs, 100, 0.2)) == len(pool)
-        assert steps.select_frames(seqs, 4, 10.0) == []
+        assert len(jobs.select_frames(seqs, 100, 0.2)) == len(pool)
+        assert jobs.select_frames(seqs, 4, 10.0) == []
 
 
 def test_feature_cache_computes_once_and_forgets_after_the_last_use():
@@ -303,7 +303,7 @@ def test_feature_cache_computes_once_and_forgets_after_the_last_use():
         calls[key] += 1
         return key * 10
 
-    cache = steps.FeatureCache(Counter(["a", "a", "b", "a"]))
+    cache = jobs.FeatureCache(Counter(["a", "a", "b", "a"]))
     assert [cache.get(k, lambda k=k: compute(k)) for k in ["a", "b", "a"]] == ["a" * 10, "b" * 10, "a" * 10]
     assert len(cache) == 1  # "b" is done, "a" has one use left
     assert cache.get("a", lambda: compute("a")) == "a" * 10 and len(cache) == 0
@@ -386,14 +386,14 @@ def test_image_side_is_computed_once_per_frame_and_event_windows_once_per_job(se
         return wrapper
 
     monkeypatch.setattr(image_store, "image_features", counting("image", image_store.image_features))
-    monkeypatch.setattr(steps, "student_window_features", counting("events", steps.student_window_features))
+    monkeypatch.setattr(jobs, "student_window_features", counting("events", jobs.student_window_features))
     store = tmp_path / "images.h5"
     steps.image_features_step(
         params(num_frames=3), root / "superpoint.pt", setup["pairs"], setup["seqs"], store, tmp_path / "id"
     )
     # per sequence, pair frames 1, 3, 5, 7 and 4, 6, 8, 9, 10, 11; three similarity frames fall among them
     with Sequence.open(setup["seqs"][0]) as a, Sequence.open(setup["seqs"][1]) as b:
-        sim = steps.select_frames({"seq_a": a, "seq_b": b}, 3, 0.2)
+        sim = jobs.select_frames({"seq_a": a, "seq_b": b}, 3, 0.2)
     assert set(sim) <= {(s, i) for s in ("seq_a", "seq_b") for i in (1, 3, 4, 5, 6, 7, 8, 9, 10, 11)}
     assert calls == {"image": 20}
     run = mlflow.MlflowClient().get_run((tmp_path / "id").read_text().strip())
@@ -445,7 +445,7 @@ def test_the_dataset_of_a_job_is_its_sequences_own(setup):
     summary = pd.read_csv(o["summary"], keep_default_na=False).iloc[0]
     run = mlflow.MlflowClient().get_run(o["run_id"].read_text().strip())
     assert summary["dataset"] == "ec" and run.data.params["dataset"] == "ec"
-    assert run.info.run_name.startswith("ec_rpe_superpoint")
+    assert run.data.params["job"].startswith("ec_rpe_superpoint")
     mixed = outputs(setup["root"], "rpe_mixed")
     with pytest.raises(EinexusError, match=r"several datasets \(\['ec', 'mvsec'\]\)"):
         steps.rpe_step(

@@ -135,10 +135,10 @@ def test_mlflow_ui_can_compare_the_runs(smoke_run):
         assert len(names) == len(set(names)), stage
         for run in stage_runs:
             assert run.data.params["preset"] == "smoke", (stage, run.info.run_name)
-            assert run.data.params["dataset"] in ("mvsec", "ec", "rig"), (stage, run.info.run_name)
+            assert run.data.params["dataset"] in ("mvsec", "ec", "evimo2"), (stage, run.info.run_name)
             assert set(SHARED_PARAMS.get(stage, ())) <= set(run.data.params), (stage, run.info.run_name)
     students = {r.info.run_name: r.data.params["dataset"] for r in runs["lfd"]}
-    assert students["models/lfd/evimo2/superpoint/voxel_dt400_feats+score+desc.pt"] == "rig"
+    assert students["models/lfd/evimo2/superpoint/voxel_dt400_feats+score+desc.pt"] == "evimo2"
     assert students["models/lfd/mvsec/superpoint/voxel_dt400_feats+score+desc.pt"] == "mvsec"
     assert students["models/lfd/ec/superpoint/voxel_dt40_feats+score+desc.pt"] == "ec"
 

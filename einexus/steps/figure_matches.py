@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
+from einexus.evaluate.jobs import open_rpe
 from einexus.gt_matches import ground_truth_matches
 from einexus.names import EXTRACTOR_DISPLAY_NAMES
 from einexus.pairs_file import pair_pose
 from einexus.report.figure_matches import MatchPanel, match_labels, plot_matches
 from einexus.report.figure_pairs import event_image
-from einexus.steps.evaluate import open_rpe
 
 
 def figure_matches_step(

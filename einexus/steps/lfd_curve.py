@@ -6,7 +6,7 @@ seed and parameters but that init, so that for the extractor's configured init t
 table's student. At step 0 and every ``lfd.curve.every`` steps (and the last) it records the training's own
 validation (``train.lfd.validate``: Repeatability@1 and VDA@1 on the held-out frames of the training
 sequences) and the test RPE AUC@20 by MNN of the student on ``lfd.curve.num_pairs`` test pairs, evenly
-spaced (``steps.evaluate.evaluate_rpe`` and ``evaluate.summary.summarize``, as the RPE jobs compute it).
+spaced (``evaluate.jobs.evaluate_rpe`` and ``evaluate.summary.summarize``, as the RPE jobs compute it).
 Image-Image and Teacher on events are evaluated on the same pairs, once per job: the figure's reference
 lines. The points measured so far are kept beside the student (``<student>.curve.json``), so a resumed job
 keeps what the interrupted one measured. The training's MLflow run (stage "lfd", rule "lfd_curve") logs
@@ -28,13 +28,7 @@ import pandas as pd
 
 from einexus.data.sequence import Sequence
 from einexus.errors import EinexusError
-from einexus.evaluate.summary import summarize
-from einexus.io import read_curve_points, write_csv, write_curve_points
-from einexus.models.student_init import STUDENT_INITS, student_init
-from einexus.models.student_io import load_student
-from einexus.provenance import provenance
-from einexus.report.figure_lfd_steps import plot_lfd_steps
-from einexus.steps.evaluate import (
+from einexus.evaluate.jobs import (
     IMAGE_IMAGE,
     OURS,
     TEACHER_ON_EVENTS,
@@ -43,6 +37,12 @@ from einexus.steps.evaluate import (
     evenly,
     open_rpe,
 )
+from einexus.evaluate.summary import summarize
+from einexus.io import read_curve_points, write_csv, write_curve_points
+from einexus.models.student_init import STUDENT_INITS, student_init
+from einexus.models.student_io import load_student
+from einexus.provenance import provenance
+from einexus.report.figure_lfd_steps import plot_lfd_steps
 from einexus.steps.lfd import lfd_step
 from einexus.tracking import job_run
 

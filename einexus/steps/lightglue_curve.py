@@ -20,13 +20,13 @@ from pathlib import Path
 import pandas as pd
 
 from einexus.evaluate import pose
+from einexus.evaluate.jobs import OURS, Evaluator, evenly, image_size_of, open_rpe
 from einexus.evaluate.summary import summarize
 from einexus.io import read_curve_points, write_csv, write_curve_points
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import INITS
 from einexus.pairs_file import pair_pose
 from einexus.report.figure_lightglue_steps import plot_curve
-from einexus.steps.evaluate import OURS, Evaluator, evenly, image_size_of, open_rpe
 from einexus.steps.lightglue import lightglue_step
 
 VALIDATION = ("val_precision", "val_recall")

@@ -19,6 +19,16 @@ import pandas as pd
 
 from einexus.data.sequence import EventWindow, Sequence, open_sequences
 from einexus.evaluate import pose, similarity
+from einexus.evaluate.jobs import (
+    OURS,
+    PAIR_COLUMNS,
+    JobModels,
+    evenly,
+    image_size_of,
+    progress_bar,
+    read_rpe_pairs,
+    select_frames,
+)
 from einexus.evaluate.summary import summarize
 from einexus.features import (
     DetectionConfig,
@@ -34,16 +44,6 @@ from einexus.pairs_file import pair_pose
 from einexus.provenance import provenance
 from einexus.report.figure_nms_topk import plot_nms_topk
 from einexus.report.reference import load_reference
-from einexus.steps.evaluate import (
-    OURS,
-    PAIR_COLUMNS,
-    JobModels,
-    evenly,
-    image_size_of,
-    progress_bar,
-    read_rpe_pairs,
-    select_frames,
-)
 from einexus.tracking import job_run
 
 COLUMNS = [

@@ -20,6 +20,7 @@ from einexus.data.reconstructed import Reconstruction, write_reconstruction
 from einexus.data.sequence import Sequence, open_sequences
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.image_store import write_image_features
+from einexus.evaluate.jobs import read_rpe_pairs, similarity_frames
 from einexus.evaluate.reconstruction import reconstruction_metrics
 from einexus.features import DetectionConfig
 from einexus.models.reconstruction import (
@@ -31,7 +32,6 @@ from einexus.models.registry import load_image_extractor
 from einexus.names import BASELINE_DISPLAY_NAMES, TRAINABLE_BASELINES
 from einexus.provenance import provenance
 from einexus.reconstruct import reconstruct_sequence, sequence_events, sequence_voxels
-from einexus.steps.evaluate import read_rpe_pairs, similarity_frames
 from einexus.tracking import job_run
 from einexus.train.reconstruction import ReconstructionParams, TrainingSequence, train_reconstructor
 

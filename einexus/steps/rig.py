@@ -21,6 +21,7 @@ from einexus.data.sequence import Sequence, open_sequences
 from einexus.data.synthetic import SequenceSpec
 from einexus.data.synthetic_rig import DATASET, RigCameraSpec, synthesize_rig_sequence
 from einexus.errors import DataError, EinexusError
+from einexus.evaluate.jobs import OURS, JobModels, select_frames
 from einexus.evaluate.rig import evaluate_rig_pairs
 from einexus.evaluate.summary import summarize, summary_metrics
 from einexus.features import DetectionConfig, Features, image_features, student_window_features
@@ -28,7 +29,6 @@ from einexus.io import write_csv
 from einexus.names import BASELINE_DISPLAY_NAMES
 from einexus.provenance import provenance
 from einexus.steps.data import sequence_seed, synthetic_spec
-from einexus.steps.evaluate import OURS, JobModels, select_frames
 from einexus.tracking import job_run
 
 

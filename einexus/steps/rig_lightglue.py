@@ -5,7 +5,7 @@ A training pair is a frame ``i`` of a rig training sequence: side 0 is the rig's
 ``[t_i - dt, t_i)`` of the event camera, side 1 E_I on the RGB frame ``i``. Ground-truth matches come from
 each camera's own depth and intrinsics and the extrinsics ``T_rgb_event`` (``gt_matches`` with ``K1``).
 The frames are ``lightglue.num_pairs + lightglue.val_pairs`` evenly spaced ones over the training
-sequences (``steps.evaluate.select_frames``), and both sides' features are computed in the job: a rig
+sequences (``evaluate.jobs.select_frames``), and both sides' features are computed in the job: a rig
 recording is short, and no other job needs them. Training is the MVSEC LightGlue's (``train_matcher``).
 """
 
@@ -19,8 +19,8 @@ import torch
 
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
+from einexus.evaluate.jobs import JobModels, select_frames
 from einexus.features import DetectionConfig, image_features, student_window_features
-from einexus.steps.evaluate import JobModels, select_frames
 from einexus.steps.lightglue import OURS, MatcherSpec, train_matcher
 from einexus.steps.rig import open_rig
 from einexus.train.lightglue_data import View, labelled_pair, stack_pairs
