@@ -34,3 +34,7 @@ def scene_of(sequence: str) -> str:
 # The environment variable naming the jobs' fork server's socket (einexus.worker), read by every command
 WORKER_ENV_VAR = "EINEXUS_WORKER"
 PRESET_ENV_VAR = "EINEXUS_PRESET"  # the run's scale preset, set by common.smk for every job
+
+# The methods, as the tables and MLflow name them: the frame extractor on the frames, the distilled student on
+# the events, and the frozen frame extractor on an event-count image
+IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS = "Image-Image", "Ours", "Teacher on events"

@@ -48,10 +48,9 @@ from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import MatcherInfo, load_matcher
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import StudentInfo, load_student
-from einexus.names import BASELINE_DISPLAY_NAMES
+from einexus.names import BASELINE_DISPLAY_NAMES, IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS
 from einexus.pairs_file import POSE_COLUMNS, pair_pose, read_pairs
 
-OURS, TEACHER_ON_EVENTS, IMAGE_IMAGE = "Ours", "Teacher on events", "Image-Image"
 METHODS = (IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS)
 BASELINES = tuple(BASELINE_DISPLAY_NAMES.values())
 METHOD_SLUGS = {  # file names

@@ -45,7 +45,7 @@ import pandas as pd
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.summary import item_errors
 from einexus.metrics import error_auc
-from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS
+from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS, IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS
 from einexus.report.reference import load_reference
 from einexus.report.summaries import Summary
 from einexus.report.tables import (
@@ -69,7 +69,7 @@ LOWER_IS_BETTER = frozenset({"vdd@1", "vda@1"})
 DATASET_NAMES = {"mvsec": "MVSEC", "ec": "EC"}
 RPE_REFERENCE = {"mvsec": "rpe_mvsec", "ec": "rpe_ec"}
 REFERENCE_NAMES = ("rpe_mvsec", "rpe_ec", "representation", "loss_ablation", "temporal")
-OURS, TEACHER, IMAGE_IMAGE, MNN = "Ours", "Teacher on events", "Image-Image", "MNN"
+TEACHER, MNN = TEACHER_ON_EVENTS, "MNN"
 VOXEL = "voxel"
 FULL_LOSS = "+".join(LOSS_TERMS)
 CLAIMS = (

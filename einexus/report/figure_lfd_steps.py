@@ -15,9 +15,8 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from einexus.io import atomic_path  # noqa: E402
-from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS  # noqa: E402
+from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS, IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS  # noqa: E402
 
-OURS = "Ours"  # steps.evaluate's method names, kept here so that plotting imports no model code
 ROWS = {  # column -> axis label
     "val_repeatability@1": "val Repeatability@1",
     "val_vda@1": "val VDA@1 (deg)",
@@ -27,7 +26,7 @@ INIT_STYLES = {"random": ("o", "C0"), "teacher": ("s", "C1")}  # marker, colour
 # the extractor's configured init (lfd.student.init: the tables' student) solid, the other dashed
 CONFIGURED, OTHER = "-", "--"
 # colour, line style, and whether the label sits above the line (below: the two do not collide when equal)
-REFERENCE_STYLES = {"Image-Image": ("k", "-.", True), "Teacher on events": ("0.45", ":", False)}
+REFERENCE_STYLES = {IMAGE_IMAGE: ("k", "-.", True), TEACHER_ON_EVENTS: ("0.45", ":", False)}
 
 
 def _configured(main: object) -> bool:

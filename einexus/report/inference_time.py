@@ -14,7 +14,7 @@ from typing import Any
 import pandas as pd
 
 from einexus.io import write_csv, write_text_atomic
-from einexus.names import EXTRACTOR_DISPLAY_NAMES
+from einexus.names import EXTRACTOR_DISPLAY_NAMES, OURS
 from einexus.report.reference import load_reference
 from einexus.report.tables import PAPER_SUFFIX, markdown_table
 
@@ -38,7 +38,7 @@ def _paper_values(paper: dict, method: str, model: str) -> dict[str, float]:
 
 
 def _weights(r: dict[str, Any]) -> str:
-    event_side = "student" if r["method"] == "Ours" else "reconstruction"
+    event_side = "student" if r["method"] == OURS else "reconstruction"
     text = f"teacher {r['teacher_source']}; {event_side} {r['student_source']}"
     return text + (f"; matcher {r['matcher_source']}" if r["matcher_source"] else "")
 

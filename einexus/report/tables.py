@@ -22,12 +22,12 @@ import pandas as pd
 
 from einexus.errors import DataError, EinexusError
 from einexus.io import write_csv_and_runs, write_text_atomic
-from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS
+from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS, IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS
 from einexus.report.reference import load_reference
 from einexus.report.summaries import TASK_METRICS, Summary
 
 PAPER_SUFFIX = "_paper"
-INTER_METHODS = ("Teacher on events", "Ours")  # an event extractor against the frame extractor
+INTER_METHODS = (TEACHER_ON_EVENTS, OURS)  # an event extractor against the frame extractor
 BASELINE_ORDER = ("E2VID+", "HyperE2VID")  # video reconstruction, then any other baseline by name
 # the paper's matchers; the released LightGlue (no training here: the anchor) before the f.t. started from it
 MATCHER_ORDER = ("MNN", "LG (f.s.)", "LG (released)", "LG (f.t.)")
@@ -72,7 +72,7 @@ def modality(method: str) -> str:
 
 def method_rank(method: str) -> tuple:
     """Image-Image, then the baselines (E2VID+, HyperE2VID, others by name), Teacher on events, Ours."""
-    if _norm(method) == _norm("Image-Image"):
+    if _norm(method) == _norm(IMAGE_IMAGE):
         return (0, 0, "")
     if modality(method) == "inter":
         return (2, *_rank(method, INTER_METHODS))
@@ -81,7 +81,7 @@ def method_rank(method: str) -> tuple:
 
 def is_baseline(method: str) -> bool:
     """A reconstruction baseline: frame-frame matching on frames a network made from the events."""
-    return modality(method) == "intra" and _norm(method) != _norm("Image-Image")
+    return modality(method) == "intra" and _norm(method) != _norm(IMAGE_IMAGE)
 
 
 def weights_label(s: Summary) -> str:
@@ -102,7 +102,7 @@ def representation_name(s: Summary) -> str:
 
 def representation_label(s: Summary) -> str:
     """Table 4's row name: the input representation for Ours, the method's name for a baseline."""
-    return representation_name(s) if _norm(s.method) == _norm("Ours") else s.method
+    return representation_name(s) if _norm(s.method) == _norm(OURS) else s.method
 
 
 def loss_flags(s: Summary) -> dict[str, int]:
@@ -135,7 +135,7 @@ def _rpe_order(r: RowName) -> tuple:
 
 
 def _is_superpoint_ours(s: Summary) -> bool:
-    return s.extractor == "superpoint" and _norm(s.method) == _norm("Ours")
+    return s.extractor == "superpoint" and _norm(s.method) == _norm(OURS)
 
 
 @dataclass(frozen=True)

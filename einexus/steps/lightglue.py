@@ -29,14 +29,13 @@ from einexus.models.lightglue import load_official_lightglue, new_lightglue
 from einexus.models.matcher_io import MatcherInfo, load_matcher, save_matcher
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import load_student
-from einexus.names import TRAINED_LIGHTGLUE_INITS
+from einexus.names import IMAGE_IMAGE, OURS, TRAINED_LIGHTGLUE_INITS
 from einexus.pairs_file import read_pairs
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 from einexus.train.lightglue import LightGlueParams, Validation, train_lightglue
 from einexus.train.lightglue_data import PairSet, build_pair_set, select_training_pairs
 
-IMAGE_IMAGE, OURS = "Image-Image", "Ours"
 METHOD_SLUGS = {"image-image": IMAGE_IMAGE, "ours": OURS}
 BUNDLED = "bundled:"
 RELEASED = "released"  # matcher_io.INITS' key of an official checkpoint evaluated as it was published
