@@ -392,7 +392,8 @@ def test_temporal_claim_compares_the_trained_window_with_the_best_other(tmp_path
 
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
-    mlflow = pytest.importorskip("mlflow")
+    import mlflow
+
     from einexus import tracking
 
     root = tmp_path_factory.mktemp("mlflow")

@@ -13,25 +13,24 @@ import time
 import uuid
 from pathlib import Path
 
+import mlflow
 import numpy as np
 import pandas as pd
 import pytest
 
-mlflow = pytest.importorskip("mlflow")
-
-from einexus import tracking  # noqa: E402
-from einexus.errors import DataError, EinexusError  # noqa: E402
-from einexus.report import reference  # noqa: E402
-from einexus.report.figure_temporal import plot_temporal  # noqa: E402
-from einexus.report.summaries import (  # noqa: E402
+from einexus import tracking
+from einexus.errors import DataError, EinexusError
+from einexus.report import reference
+from einexus.report.figure_temporal import plot_temporal
+from einexus.report.summaries import (
     BASE_COLUMNS,
     TASK_METRICS,
     load_summaries,
     read_summary,
 )
-from einexus.report.tables import NotRun, build_table, format_number, markdown_document  # noqa: E402
-from einexus.steps.tables import figure_temporal_step, table_step  # noqa: E402
-from einexus.tracking import metric_key  # noqa: E402
+from einexus.report.tables import NotRun, build_table, format_number, markdown_document
+from einexus.steps.tables import figure_temporal_step, table_step
+from einexus.tracking import metric_key
 
 SHARED_REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 PARAMS = {"seed": 0, "einexus_version": "0.1.0"}
@@ -668,7 +667,8 @@ def test_figure_temporal_needs_the_windows(store, tmp_path):
 
 def test_reads_what_the_evaluation_step_writes(store, tmp_path):
     """Contract with ``einexus.evaluate.summary``: its CSV and its logged metrics pass the cross-check."""
-    summary_module = pytest.importorskip("einexus.evaluate.summary")
+    from einexus.evaluate import summary as summary_module
+
     items = pd.DataFrame(
         {
             "status": ["ok", "ok", "ok", "too_few_matches"],
