@@ -6,6 +6,7 @@ import sys
 
 from conftest import ROOT
 
+from einexus.events import REPRESENTATIONS
 from einexus.models.reconstruction import RECONSTRUCTION_METHODS
 from einexus.models.registry import ARCHITECTURES
 from einexus.names import (
@@ -13,6 +14,7 @@ from einexus.names import (
     BASELINES,
     EXTRACTOR_DISPLAY_NAMES,
     EXTRACTORS,
+    REPRESENTATION_NAMES,
     TRAINABLE_BASELINES,
 )
 
@@ -22,6 +24,7 @@ def test_the_names_are_the_registries_keys():
     assert sorted(BASELINES) == sorted(RECONSTRUCTION_METHODS) == sorted(BASELINE_DISPLAY_NAMES)
     assert {name: cls.display_name for name, cls in RECONSTRUCTION_METHODS.items()} == BASELINE_DISPLAY_NAMES
     assert set(TRAINABLE_BASELINES) == set(BASELINES) - {"firenet"}
+    assert sorted(REPRESENTATION_NAMES) == sorted(REPRESENTATIONS)
 
 
 def test_parsing_the_snakefile_imports_no_heavy_library():

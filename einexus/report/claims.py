@@ -45,7 +45,14 @@ import pandas as pd
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.summary import item_errors
 from einexus.metrics import error_auc
-from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS, IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS
+from einexus.names import (
+    EXTRACTOR_DISPLAY_NAMES,
+    EXTRACTORS,
+    IMAGE_IMAGE,
+    OURS,
+    REPRESENTATION_NAMES,
+    TEACHER_ON_EVENTS,
+)
 from einexus.report.reference import load_reference
 from einexus.report.summaries import Summary
 from einexus.report.tables import (
@@ -524,7 +531,7 @@ def ablation_claims(evaluations: Sequence[Evaluation], refs: dict[str, pd.DataFr
     """Tables 4 and 5: the voxel grid against each other representation (same Δt and losses), the full loss
     against each partial one (same representation and Δt), at the trained window, on the paper's metrics."""
     runs = _trained_window(evaluations)
-    order = ("voxel", "stack", "time_surface")
+    order = REPRESENTATION_NAMES
 
     def representation_paper(s: Summary, metric: str) -> float:
         ref = _paper_table(refs, "representation", s)

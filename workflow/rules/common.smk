@@ -10,7 +10,7 @@ from einexus import __version__
 from einexus.config import check_weight_files, ec_view, resolve
 from einexus.errors import ConfigError
 from einexus.names import BASELINE_DISPLAY_NAMES, EC_TEXT_FILES, EXTRACTORS, TRAINABLE_BASELINES, scene_of
-from einexus.names import LIGHTGLUE_INITS, PRESET_ENV_VAR
+from einexus.names import LIGHTGLUE_INITS, PRESET_ENV_VAR, REPRESENTATION_NAMES
 
 try:
     CFG = resolve(
@@ -51,10 +51,10 @@ wildcard_constraints:
     sequence=r"[a-z_]+[0-9]+",
     ec_sequence=r"[a-z][a-z0-9_]*",  # EC names carry no number: shapes_rotation
     extractor="|".join(EXTRACTORS),
-    representation=r"voxel|stack|time_surface",
+    representation="|".join(REPRESENTATION_NAMES),
     dt_ms=r"[0-9]+",
     losses=r"[a-z+]+",
-    student=r"(voxel|stack|time_surface)_dt[0-9]+_[a-z+]+",
+    student=rf"({'|'.join(REPRESENTATION_NAMES)})_dt[0-9]+_[a-z+]+",
     method=r"image-image|teacher-events",
     init=r"scratch|finetune",  # the trainings; the evaluation rules also take "released"
     baseline=r"e2vid_plus|hypere2vid|firenet",
