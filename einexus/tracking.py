@@ -190,8 +190,12 @@ class JobRun:
 
 
 def _supersede(client: Any, experiment_id: str, name: str, run_id: str) -> None:
-    """Tag the earlier runs of the same output as replaced by ``run_id``; this one is the current one."""
-    earlier = retry(client.search_runs, [experiment_id], filter_string=f"attributes.run_name = '{name}'")
+    """Tag the earlier runs of the same output as replaced by ``run_id``; this one is the current one.
+
+    An output whose path holds a quote cannot be named in MLflow's filter: its earlier runs stay untagged."""
+    quoted = "'" not in name
+    query = f"attributes.run_name = '{name}'"
+    earlier = retry(client.search_runs, [experiment_id], filter_string=query) if quoted else []
     for run in earlier:
         if run.info.run_id != run_id and SUPERSEDED_TAG not in run.data.tags:
             retry(client.set_tag, run.info.run_id, SUPERSEDED_TAG, run_id)
