@@ -49,6 +49,15 @@ def typed_overrides(overrides: Any) -> Any:
     return overrides
 
 
+def command_line_config(configfiles: list[str | Path], config_args: dict[str, Any] | None) -> dict[str, Any]:
+    """What the command line sets: the ``--configfile`` files in order (YAML, typed already), then the
+    ``--config`` values, typed by ``typed_overrides``; the overrides ``resolve`` lays over the preset."""
+    out: dict[str, Any] = {}
+    for path in configfiles:
+        out = deep_merge(out, yaml.safe_load(Path(path).read_text()) or {})
+    return deep_merge(out, typed_overrides(config_args or {}))
+
+
 def _key_path(error: jsonschema.ValidationError) -> str:
     path = ".".join(str(p) for p in error.absolute_path)
     if error.validator == "additionalProperties":
@@ -82,10 +91,10 @@ def resolve(
     source: str = "config",
     overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The effective configuration: base values, the preset merged in, ``overrides`` (the command line's
-    ``--config``) merged over both, validated."""
+    """The effective configuration: base values, the preset merged in, ``overrides`` (the command line's,
+    ``command_line_config``) merged over both, validated."""
     schema = yaml.safe_load(Path(schema_path).read_text())
-    overrides = typed_overrides(overrides or {})
+    overrides = overrides or {}
     config = deep_merge(config, overrides)
     presets = config.get("presets", {}) or {}
     preset = config.get("preset")

@@ -9,7 +9,7 @@ import pytest
 import yaml
 from conftest import ROOT, run_snakemake, smoke_workdir
 
-from einexus.config import check_weight_files, resolve, typed_overrides
+from einexus.config import check_weight_files, command_line_config, resolve, typed_overrides
 from einexus.errors import ConfigError
 
 SCHEMA = ROOT / "workflow/schemas/config.schema.yaml"
@@ -28,10 +28,18 @@ def test_nested_command_line_strings_are_typed_as_yaml():
     }
 
 
+def test_configfile_values_are_kept_as_written_and_config_values_win(tmp_path):
+    """A ``--configfile`` is YAML already: its quoted strings stay strings ("on" is no boolean there)."""
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text('mvsec: {url: "on"}\nevaluation: {k: 32, border: 2}\n')
+    merged = command_line_config([overlay], {"evaluation": {"k": "48"}})
+    assert merged == {"mvsec": {"url": "on"}, "evaluation": {"k": 48, "border": 2}}
+
+
 def test_an_override_wins_over_the_preset_and_keeps_the_presets_other_keys(base_config):
     smoke = resolve({**base_config, "preset": "smoke"}, SCHEMA)
     config = {**base_config, "preset": "smoke"}
-    merged = resolve(config, SCHEMA, overrides={"evaluation": {"k": "48"}})
+    merged = resolve(config, SCHEMA, overrides=command_line_config([], {"evaluation": {"k": "48"}}))
     assert smoke["evaluation"]["k"] != 48 and merged["evaluation"]["k"] == 48
     assert merged["evaluation"]["similarity"] == smoke["evaluation"]["similarity"]  # the preset's, kept
     assert merged["synthetic"] == smoke["synthetic"]
@@ -39,7 +47,11 @@ def test_an_override_wins_over_the_preset_and_keeps_the_presets_other_keys(base_
 
 def test_a_bad_override_of_a_preset_value_is_refused(base_config):
     with pytest.raises(ConfigError, match=r"'evaluation.k' is invalid: -5 is less than the minimum of 1"):
-        resolve({**base_config, "preset": "smoke"}, SCHEMA, overrides={"evaluation": {"k": "-5"}})
+        resolve(
+            {**base_config, "preset": "smoke"},
+            SCHEMA,
+            overrides=command_line_config([], {"evaluation": {"k": "-5"}}),
+        )
 
 
 def test_a_missing_weights_file_names_its_key_and_path(base_config, tmp_path):

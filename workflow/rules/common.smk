@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from einexus import __version__
-from einexus.config import check_weight_files, ec_view, resolve
+from einexus.config import check_weight_files, command_line_config, ec_view, resolve
 from einexus.errors import ConfigError
 from einexus.names import BASELINE_DISPLAY_NAMES, EC_TEXT_FILES, EXTRACTORS, TRAINABLE_BASELINES, scene_of
 from einexus.names import LIGHTGLUE_INITS, PRESET_ENV_VAR, REPRESENTATION_NAMES
@@ -16,7 +16,7 @@ try:
     CFG = resolve(
         config,
         Path(workflow.current_basedir).parent / "schemas" / "config.schema.yaml",
-        overrides=workflow.config_settings.overwrite_config,
+        overrides=command_line_config(workflow.config_settings.configfiles, workflow.config_settings.config),
     )
     check_weight_files(CFG)
 except ConfigError as err:
