@@ -57,6 +57,21 @@ def run_snakemake(workdir: Path, *targets: str, **options) -> subprocess.Complet
     return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=2400)
 
 
+def job_process(work: Path, command: bytes) -> int | None:
+    """The pid of an ``einexus <command>`` job running in ``work`` (found through /proc), if there is one."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+            cwd = os.readlink(entry / "cwd")
+        except OSError:  # gone, or not ours to read
+            continue
+        if command in argv and cwd == str(work):
+            return int(entry.name)
+    return None
+
+
 def smoke_workdir(tmp: Path) -> Path:
     tmp.mkdir(parents=True, exist_ok=True)
     shutil.copy(ROOT / "config.yaml", tmp / "config.yaml")

@@ -17,25 +17,10 @@ from pathlib import Path
 import pytest
 import torch
 import yaml
-from conftest import run_snakemake, smoke_workdir, snakemake_call
+from conftest import job_process, run_snakemake, smoke_workdir, snakemake_call
 
 TARGET = "models/reconstruction/e2vid_plus.pt"
 STEPS, EVERY = 40, 4
-
-
-def _training_process(work: Path) -> int | None:
-    """The pid of the ``einexus train-reconstruction`` process running in ``work``, if there is one."""
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            argv = (entry / "cmdline").read_bytes().split(b"\0")
-            cwd = os.readlink(entry / "cwd")
-        except OSError:  # gone, or not ours to read
-            continue
-        if b"train-reconstruction" in argv and cwd == str(work):
-            return int(entry.name)
-    return None
 
 
 def _weights(path: Path) -> dict[str, torch.Tensor]:
@@ -60,7 +45,7 @@ def test_a_sigkilled_training_job_resumes_in_the_next_call_to_the_same_weights(t
         deadline = time.monotonic() + 600
         while not checkpoint.exists() and snakemake.poll() is None and time.monotonic() < deadline:
             time.sleep(0.005)
-        pid = _training_process(work)
+        pid = job_process(work, b"train-reconstruction")
         assert checkpoint.exists() and pid is not None, "the job ended before its first checkpoint was seen"
         os.kill(pid, signal.SIGKILL)
         _, stderr = snakemake.communicate(timeout=300)

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import run_snakemake, smoke_workdir, snakemake_call
+from conftest import job_process, run_snakemake, smoke_workdir, snakemake_call
 
 from einexus.run_lock import clear_stale_lock, record_owner, release_owner
 
@@ -61,21 +61,6 @@ def test_the_owner_is_recorded_and_released(tmp_path):
     assert not (tmp_path / "einexus_lock_owner.json").exists()
 
 
-def _job_started(work: Path, command: bytes) -> bool:
-    """Whether an ``einexus <command>`` job runs in ``work`` (its process, found through /proc)."""
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            argv = (entry / "cmdline").read_bytes().split(b"\0")
-            cwd = os.readlink(entry / "cwd")
-        except OSError:
-            continue
-        if command in argv and cwd == str(work):
-            return True
-    return False
-
-
 @pytest.mark.skipif(not Path("/proc/self/cwd").exists(), reason="finds the job's process through /proc")
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["ctrl-c", "kill"])
 def test_the_same_command_continues_an_interrupted_run(tmp_path, sig):
@@ -88,7 +73,7 @@ def test_the_same_command_continues_an_interrupted_run(tmp_path, sig):
     )
     try:
         deadline = time.monotonic() + 300
-        while not _job_started(work, JOB) and run.poll() is None and time.monotonic() < deadline:
+        while job_process(work, JOB) is None and run.poll() is None and time.monotonic() < deadline:
             time.sleep(0.01)
         assert run.poll() is None, "the run ended before a job was seen"
         os.killpg(run.pid, sig)
