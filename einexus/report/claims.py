@@ -76,7 +76,7 @@ LOWER_IS_BETTER = frozenset({"vdd@1", "vda@1"})
 DATASET_NAMES = {"mvsec": "MVSEC", "ec": "EC"}
 RPE_REFERENCE = {"mvsec": "rpe_mvsec", "ec": "rpe_ec"}
 REFERENCE_NAMES = ("rpe_mvsec", "rpe_ec", "representation", "loss_ablation", "temporal")
-TEACHER, MNN = TEACHER_ON_EVENTS, "MNN"
+MNN = "MNN"
 VOXEL = "voxel"
 FULL_LOSS = "+".join(LOSS_TERMS)
 CLAIMS = (
@@ -461,7 +461,7 @@ def rpe_claims(
         for method in methods:
             add(CLAIMS[2], (*g, method, "LG (f.t.)"), (*g, method, "LG (f.s.)"))
         for m in matchers:
-            add(CLAIMS[3], (*g, OURS, m), (*g, TEACHER, m))
+            add(CLAIMS[3], (*g, OURS, m), (*g, TEACHER_ON_EVENTS, m))
     return out
 
 
@@ -471,7 +471,7 @@ def _method_order(method: str) -> tuple:
         return (0, 0, "")
     if is_baseline(method):
         return (1, *_rank(method, BASELINE_ORDER))
-    return (2, *_rank(method, (TEACHER, OURS)))
+    return (2, *_rank(method, (TEACHER_ON_EVENTS, OURS)))
 
 
 def _dt(value: float | None) -> int | None:
