@@ -220,6 +220,9 @@ lfd:
   lr: 1.0e-3
   weight_decay: 1.0e-2
   checkpoint_every: 100
+  # The training steps' arithmetic: float32, or bfloat16 autocast (weights, optimizer and validation stay
+  # float32; einexus/train/precision.py).
+  precision: float32
   student:
     # random: the authors' VGG student from scratch (the widths below); teacher: a copy of the teacher
     # (SuperPoint's VGG, SiLK's VGG, DISK's U-Net) whose input conv reads the bins (models/student_init.py).

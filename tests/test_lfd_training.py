@@ -136,7 +136,9 @@ def test_crops_as_tall_as_the_frame_are_padded_without_events(setup, frame_teach
         seq.close()
 
 
-def _train(setup, checkpoint: Path, epochs: int = 2, stop_after: int | None = None) -> EventExtractor:
+def _train(
+    setup, checkpoint: Path, epochs: int = 2, stop_after: int | None = None, precision: str = "float32"
+) -> EventExtractor:
     _, seqs, cache_file = setup
     from einexus.data.sequence import Sequence
 
@@ -146,7 +148,7 @@ def _train(setup, checkpoint: Path, epochs: int = 2, stop_after: int | None = No
     inputs, masks = view_inputs(cache, opened, event_input)
     for seq in opened:
         seq.close()
-    params = TrainParams(("feats", "score", "desc"), epochs, 4, 1e-3, 1e-2, 2, 32, 4, 4)
+    params = TrainParams(("feats", "score", "desc"), epochs, 4, 1e-3, 1e-2, 2, 32, 4, 4, precision)
     torch.manual_seed(0)
     student = EventExtractor(3, stride=8, descriptor_dim=256, stage_channels=(8, 8, 16), detector_channels=16)
     losses: list[float] = []
@@ -177,6 +179,18 @@ def test_interrupted_training_resumes_to_the_same_weights(setup, tmp_path) -> No
     assert len(resumed.losses) == len(straight.losses) - 6
     for (name, a), b in zip(straight.state_dict().items(), resumed.state_dict().values(), strict=True):
         assert torch.equal(a, b), name
+
+
+def test_bfloat16_training_keeps_float32_weights_and_is_reproducible(setup, tmp_path) -> None:
+    """Autocast lowers the arithmetic only: the weights stay float32, the loss falls, and two runs agree."""
+    low = _train(setup, tmp_path / "low.ckpt", epochs=6, precision="bfloat16")
+    again = _train(setup, tmp_path / "again.ckpt", epochs=6, precision="bfloat16")
+    full = _train(setup, tmp_path / "full.ckpt", epochs=6)
+    assert all(p.dtype == torch.float32 for p in low.parameters())
+    assert np.mean(low.losses[-3:]) < 0.8 * np.mean(low.losses[:3])
+    assert low.losses == again.losses
+    assert low.losses != full.losses  # the steps did run in bfloat16
+    assert np.allclose(low.losses[0], full.losses[0], rtol=2e-2)  # ... and are close to float32's
 
 
 def test_lfd_step_writes_a_student_that_names_its_weights(setup) -> None:

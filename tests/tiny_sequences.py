@@ -158,6 +158,7 @@ def tiny_lfd_section(epochs: int = 2) -> dict:
         "lr": 1e-3,
         "weight_decay": 1e-2,
         "checkpoint_every": 2,
+        "precision": "float32",
         "student": {
             "init": "random",
             "finetune_lr": 1e-4,

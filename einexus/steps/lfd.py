@@ -133,6 +133,7 @@ def lfd_step(
         k=ev["k"],
         border=ev["border"],
         nms_radius=ev["nms_radius"],
+        precision=lfd["precision"],
     )
     seed = params["seed"]
     torch.manual_seed(seed)  # the same initial student for every ablation of one extractor

@@ -31,6 +31,7 @@ from einexus.models.student_io import Student
 from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
 from einexus.train.lfd_data import TeacherCache
 from einexus.train.losses import lfd_loss
+from einexus.train.precision import autocast
 from einexus.train.score_prior import logit_statistics
 from einexus.train.views import warp_mask, warp_tensor
 
@@ -65,6 +66,7 @@ class TrainParams:
     k: int
     border: int
     nms_radius: int
+    precision: str = "float32"  # the training steps' autocast dtype (PRECISIONS); validation stays float32
 
 
 @dataclass(frozen=True)
@@ -188,8 +190,9 @@ def train_student(
         target = {
             key: torch.from_numpy(value[index].astype(np.float32)) for key, value in cache.targets.items()
         }
-        out = student(torch.from_numpy(inputs[index].astype(np.float32)))
-        loss, parts = lfd_loss(out, target, torch.from_numpy(masks[index]), enabled=params.losses)
+        with autocast(params.precision):
+            out = student(torch.from_numpy(inputs[index].astype(np.float32)))
+            loss, parts = lfd_loss(out, target, torch.from_numpy(masks[index]), enabled=params.losses)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

@@ -351,8 +351,8 @@ properties:
     type: object
     additionalProperties: false
     required: [representation, num_bins, dt_ms, losses, crop, views, rotation_deg, flips, frame_teacher,
-               val_frames_per_sequence, teacher_batch, epochs, batch, lr, weight_decay, checkpoint_every, student, ablations,
-               curve]
+               val_frames_per_sequence, teacher_batch, epochs, batch, lr, weight_decay, checkpoint_every, precision,
+               student, ablations, curve]
     properties:
       representation: {$ref: "#/definitions/representation"}
       num_bins: {type: integer, minimum: 1, maximum: 64}
@@ -369,6 +369,7 @@ properties:
       lr: {type: number, exclusiveMinimum: 0}
       weight_decay: {type: number, minimum: 0}
       checkpoint_every: {type: integer, minimum: 1}
+      precision: {type: string, enum: [float32, bfloat16]}  # einexus.train.precision.PRECISIONS
       frame_teacher:  # extractor -> crops cut from each whole-frame teacher pass; others: the teacher sees crops
         type: object
         additionalProperties: false

@@ -1,0 +1,29 @@
+"""einexus.train.precision: what the training steps' autocast contexts do."""
+
+import pytest
+import torch
+
+from einexus.train.precision import PRECISIONS, autocast
+
+
+def test_bfloat16_lowers_a_convolution_and_float32_leaves_it() -> None:
+    conv = torch.nn.Conv2d(2, 3, 3)
+    x = torch.rand(1, 2, 8, 8)
+    with autocast("bfloat16"):
+        assert conv(x).dtype == torch.bfloat16
+    with autocast("float32"):
+        assert conv(x).dtype == torch.float32
+    assert conv.weight.dtype == torch.float32
+
+
+def test_an_unknown_precision_is_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="float16"):
+        autocast("float16")
+
+
+def test_the_schema_offers_the_same_precisions() -> None:
+    import yaml
+    from conftest import ROOT
+
+    schema = yaml.safe_load((ROOT / "workflow/schemas/config.schema.yaml").read_text())
+    assert tuple(schema["properties"]["lfd"]["properties"]["precision"]["enum"]) == PRECISIONS
