@@ -293,3 +293,16 @@ def test_a_cache_from_other_sequences_or_an_unknown_loss_set_is_refused(setup) -
             root / "y.pt",
             root / "y",
         )
+
+
+def test_a_student_trained_in_bfloat16_says_so_in_its_weights_label(setup) -> None:
+    root, seqs, cache = setup
+    params = lfd_params(epochs=1)
+    params["lfd"]["precision"] = {"superpoint": "bfloat16"}
+    out = root / "models_bf16" / "voxel_dt200_feats+score+desc.pt"
+    out.parent.mkdir()
+    lfd_step(
+        params, root / "superpoint.pt", cache, seqs, "voxel", 200, "feats+score+desc", out, root / "b.id"
+    )
+    _, info = load_student(out)
+    assert info.student_source.startswith("trained:einexus LFD, 6 steps in bfloat16, seed 0")

@@ -3,7 +3,8 @@
 import pytest
 import torch
 
-from einexus.train.precision import PRECISIONS, autocast
+from einexus.errors import EinexusError
+from einexus.train.precision import PRECISIONS, autocast, precision_for
 
 
 def test_bfloat16_lowers_a_convolution_and_float32_leaves_it() -> None:
@@ -19,6 +20,15 @@ def test_bfloat16_lowers_a_convolution_and_float32_leaves_it() -> None:
 def test_an_unknown_precision_is_refused_by_name() -> None:
     with pytest.raises(ValueError, match="float16"):
         autocast("float16")
+
+
+def test_one_precision_for_all_or_one_per_extractor() -> None:
+    assert precision_for("bfloat16", "disk") == "bfloat16"
+    per_extractor = {"silk": "bfloat16", "disk": "bfloat16"}
+    assert precision_for(per_extractor, "disk") == "bfloat16"
+    assert precision_for(per_extractor, "superpoint") == "float32"  # not listed: float32
+    with pytest.raises(EinexusError, match="lfd.precision: 'half' for disk"):
+        precision_for({"disk": "half"}, "disk")
 
 
 def test_the_schema_offers_the_same_precisions() -> None:

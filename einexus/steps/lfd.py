@@ -18,6 +18,7 @@ from einexus.tracking import job_run
 from einexus.train.lfd import Curve, EventInput, TrainParams, distil
 from einexus.train.lfd_data import CacheParams, build_teacher_cache, read_teacher_cache
 from einexus.train.losses import ABLATIONS
+from einexus.train.precision import precision_for
 from einexus.train.views import ViewParams
 
 # measure(step, student, info, validation) -> metrics: ``train.lfd.Curve.measure`` with the student's info
@@ -60,6 +61,11 @@ def _new_student(teacher: ImageExtractor, name: str, lfd: dict, init: str) -> tu
 def _dilated(architecture: dict) -> str:
     dilations = architecture["dilations"]
     return "" if dilations == NO_DILATION else f", dilations {list(map(list, dilations))}"
+
+
+def _low(precision: str) -> str:
+    """The label's note of a lowered training precision: the weights it wrote are not float32 training's."""
+    return "" if precision == "float32" else f" in {precision}"
 
 
 def _max_dt_s(lfd: dict) -> float:
@@ -133,7 +139,7 @@ def lfd_step(
         k=ev["k"],
         border=ev["border"],
         nms_radius=ev["nms_radius"],
-        precision=lfd["precision"],
+        precision=precision_for(lfd["precision"], name),
     )
     seed = params["seed"]
     torch.manual_seed(seed)  # the same initial student for every ablation of one extractor
@@ -142,7 +148,8 @@ def lfd_step(
     info = StudentInfo(
         extractor=name,
         teacher_source=teacher.weights_source,
-        student_source=f"trained:einexus LFD{start}, {steps} steps, seed {seed}{_dilated(architecture)}",
+        student_source=f"trained:einexus LFD{start}, {steps} steps{_low(train.precision)}, seed {seed}"
+        f"{_dilated(architecture)}",
         representation=representation,
         num_bins=lfd["num_bins"],
         dt_ms=dt_ms,
@@ -158,6 +165,7 @@ def lfd_step(
         "dt_ms": dt_ms,
         "losses": losses,
         "student_init": init,
+        "precision": train.precision,
         "weights_source": teacher.weights_source,
         "student_source": info.student_source,
         "threads": torch.get_num_threads(),

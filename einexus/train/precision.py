@@ -8,10 +8,24 @@ inside it), so a checkpoint is the same file either way; validation and evaluati
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Mapping
 
 import torch
 
+from einexus.errors import EinexusError
+
 PRECISIONS = ("float32", "bfloat16")
+
+
+def precision_for(setting: str | Mapping[str, str], extractor: str) -> str:
+    """``extractor``'s training precision under ``lfd.precision``: one value for all, or one per extractor
+    (a mapping's missing key: float32), since a precision that leaves one student as good can hurt another."""
+    precision = setting.get(extractor, "float32") if isinstance(setting, Mapping) else setting
+    if precision not in PRECISIONS:
+        raise EinexusError(
+            f"lfd.precision: {precision!r} for {extractor} is not one of {', '.join(PRECISIONS)}"
+        )
+    return precision
 
 
 def autocast(precision: str) -> contextlib.AbstractContextManager:
