@@ -3,8 +3,10 @@ EC-RPE pairs file."""
 
 from __future__ import annotations
 
+import collections.abc
 import contextlib
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 
@@ -18,7 +20,7 @@ from einexus.provenance import provenance
 from einexus.tracking import job_run
 
 
-def _raw_gt_of(seqs: list[Sequence], raw_gt: list[Path]) -> list[tuple[Sequence, Path]]:
+def _raw_gt_of(seqs: list[Sequence], raw_gt: collections.abc.Sequence[Path]) -> list[tuple[Sequence, Path]]:
     """Each test sequence with its raw ``{sequence}_gt.hdf5``, which the authors' indices count in."""
     by_name = {Path(p).name.removesuffix("_gt.hdf5"): Path(p) for p in raw_gt}
     missing = [s.name for s in seqs if s.name not in by_name]
@@ -34,7 +36,9 @@ def mvsec_benchmark_step(
     out: Path,
     train_out: Path,
     run_id: Path,
-    raw_gt: list[Path] | None = None,
+    raw_gt: Annotated[
+        collections.abc.Sequence[Path], "each test sequence's raw _gt.hdf5 (authors' pairs)"
+    ] = (),
 ) -> None:
     """The MVSEC-RPE pairs (seeded and generated, or the authors' from ``raw_gt``) and the training pairs,
     with their statistics logged."""
@@ -54,7 +58,7 @@ def mvsec_benchmark_step(
         header = {"rule": "mvsec_benchmark", **prov}  # no run id here: the file must be reproducible
         if pair_params.pairs == "authors":
             seqs = [stack.enter_context(Sequence.open(p)) for p in test]
-            pairs, stats = authors_pairs(_raw_gt_of(seqs, raw_gt or []), pair_params)
+            pairs, stats = authors_pairs(_raw_gt_of(seqs, raw_gt), pair_params)
             header["pairs"] = f"the authors' indices ({SOURCE})"
         else:
             pairs, stats = benchmark_pairs(views(test), pair_params, seed)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Annotated
 
 import pandas as pd
 
 from einexus.errors import DataError, EinexusError
 from einexus.io import write_csv, write_text_atomic
+from einexus.options import Opt
 from einexus.provenance import provenance
 from einexus.report.claims import (
     VERDICTS,
@@ -61,12 +63,14 @@ def load_evaluations(items: Sequence[Path]) -> list[Evaluation]:
 
 def claims_step(
     params: dict,
-    items: list[Path],
-    out_csv: Path,
-    out_md: Path,
-    out_runs: Path,
+    items: Annotated[list[Path], "per-pair/per-frame evaluation CSVs"],
+    out_csv: Annotated[Path, Opt(flag="--out")],
+    out_md: Annotated[Path, Opt(flag="--markdown")],
+    out_runs: Annotated[Path, Opt("each claim's two MLflow run ids (CSV)", flag="--runs")],
     run_id: Path,
-    not_run: tuple[str, ...] = (),
+    not_run: Annotated[
+        Sequence[str], Opt("dataset|extractor|method|matcher|reason, repeated", repeat=True)
+    ] = (),
 ) -> None:
     """``results/claims.{csv,md}``: each claim's verdict from a paired bootstrap over the evaluated items.
 

@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path, PurePosixPath
+from typing import Annotated
 
 from einexus.data.download import fetch
 from einexus.data.mvsec import CalibrationFiles
-from einexus.data.sources import ec_sequence, mvsec_calibration, mvsec_recording
+from einexus.data.sources import MVSEC_KINDS, ec_sequence, mvsec_calibration, mvsec_recording
 from einexus.errors import DataError
 from einexus.io import atomic_path
 from einexus.names import EC_TEXT_FILES
+from einexus.options import Opt
 
 
 def _download_options(params: dict, dataset: str = "mvsec") -> dict:
@@ -23,7 +25,9 @@ def _download_options(params: dict, dataset: str = "mvsec") -> dict:
     return {"mirror": cfg["mirror"], "retries": cfg["retries"], "lock": params[dataset]["checksums"]}
 
 
-def download_mvsec_recording_step(params: dict, sequence: str, kind: str, out: Path) -> None:
+def download_mvsec_recording_step(
+    params: dict, sequence: str, kind: Annotated[str, Opt(choices=MVSEC_KINDS)], out: Path
+) -> None:
     """``{sequence}_{kind}.hdf5`` from the MVSEC host (or the mirror), verified."""
     fetch(mvsec_recording(params["mvsec"]["url"], sequence, kind), out, **_download_options(params))
 

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import pandas as pd
 
 from einexus.data.sequence import open_sequences
 from einexus.evaluate.image_store import write_image_features
 from einexus.evaluate.jobs import (
+    METHOD_SLUGS,
     Evaluator,
     dataset_of,
     evaluate_rpe,
@@ -32,8 +33,17 @@ from einexus.features import (
 )
 from einexus.io import write_csv
 from einexus.models.registry import load_image_extractor
+from einexus.options import Opt
 from einexus.provenance import provenance
 from einexus.tracking import job_run
+
+# the options rpe and similarity share: the method as its file-name slug, and the files it may read
+Method = Annotated[str, Opt(choices=METHOD_SLUGS)]
+ImageFeatures = Annotated[Path, Opt("the image-features store", flag="--image-features")]
+StudentFile = Annotated[Path | None, Opt("the distilled student (method Ours)", flag="--student")]
+Reconstructed = Annotated[
+    Path | None, Opt("E_I on a baseline's reconstructions", flag="--reconstructed-features")
+]
 
 
 def _finish(
@@ -50,18 +60,18 @@ def _finish(
 
 def rpe_step(
     params: dict,
-    method: str,
+    method: Method,
     extractor_file: Path,
-    image_features_file: Path,
-    student_file: Path | None,
+    image_features_file: ImageFeatures,
+    student_file: StudentFile,
     pairs: Path,
     sequences: list[Path],
     infer_dt_ms: int,
     out: Path,
     summary: Path,
     run_id: Path,
-    matcher_file: Path | None = None,
-    reconstructed_file: Path | None = None,
+    matcher_file: Annotated[Path | None, "a trained LightGlue (else MNN)"] = None,
+    reconstructed_file: Reconstructed = None,
 ) -> None:
     """Relative pose estimation on the pairs (MVSEC-RPE or EC-RPE): per-pair CSV ``out``, one-row ``summary``.
 
@@ -84,16 +94,16 @@ def rpe_step(
 
 def similarity_step(
     params: dict,
-    method: str,
+    method: Method,
     extractor_file: Path,
-    image_features_file: Path,
-    student_file: Path | None,
+    image_features_file: ImageFeatures,
+    student_file: StudentFile,
     sequences: list[Path],
     infer_dt_ms: int,
     out: Path,
     summary: Path,
     run_id: Path,
-    reconstructed_file: Path | None = None,
+    reconstructed_file: Reconstructed = None,
 ) -> None:
     """Event-vs-image similarity on frames of the test sequences: per-frame CSV ``out``, ``summary``."""
     task = "similarity"

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Annotated
 
 import cv2
 import numpy as np
@@ -116,7 +117,13 @@ def _evaluate(
 
 
 def image_extractor_step(
-    params: dict, extractor: str, frames: list[Path], out: Path, report: Path, checkpoint: Path, run_id: Path
+    params: dict,
+    extractor: str,
+    frames: Annotated[list[Path], "rectified training sequences"],
+    out: Path,
+    report: Path,
+    checkpoint: Annotated[Path, "training checkpoint, for resuming"],
+    run_id: Path,
 ) -> None:
     """Obtain (load or train) ``extractor``'s weights, write ``out``, evaluate it, write ``report``."""
     check_extractor(extractor)

@@ -8,24 +8,29 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 
-from einexus.evaluate.jobs import open_rpe
+from einexus.evaluate.jobs import METHOD_SLUGS, open_rpe
 from einexus.gt_matches import ground_truth_matches
 from einexus.names import EXTRACTOR_DISPLAY_NAMES
+from einexus.options import Opt
 from einexus.pairs_file import pair_pose
 from einexus.report.figure_matches import MatchPanel, match_labels, plot_matches
 from einexus.report.figure_pairs import event_image
 
+# the methods drawn, as the command line names them (their file-name slugs)
+METHODS = {slug: METHOD_SLUGS[slug] for slug in ("image-image", "teacher-events", "ours")}
+
 
 def figure_matches_step(
     params: dict,
-    method: str,
+    method: Annotated[str, Opt(choices=METHODS)],
     extractor_file: Path,
-    image_features_file: Path,
-    student_file: Path | None,
-    matcher_file: Path | None,
+    image_features_file: Annotated[Path, Opt(flag="--image-features")],
+    student_file: Annotated[Path | None, Opt(flag="--student")],
+    matcher_file: Annotated[Path | None, "a trained LightGlue (else MNN)"],
     pairs: Path,
     sequences: list[Path],
     infer_dt_ms: int,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import Annotated
 
 import pandas as pd
 
@@ -24,7 +25,12 @@ QUALITY_COLUMNS = ["method", "sequence", "weights", "mse", "ssim", "num_frames"]
 
 
 def figure_reconstructions_step(
-    params: dict, reconstructions: list[Path], sequences: list[Path], out: Path, table: Path, runs: Path
+    params: dict,
+    reconstructions: list[Path],
+    sequences: list[Path],
+    out: Path,
+    table: Annotated[Path, "the reconstructions' MSE and SSIM (CSV)"],
+    runs: Annotated[Path, "each row's reconstruct run id (CSV)"],
 ) -> None:
     """Ground truth beside every baseline's reconstruction on ``figure_frames`` frames of each test sequence,
     and the table of their recorded quality (``table``: one row per baseline and sequence; ``runs``: each

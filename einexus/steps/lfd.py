@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Annotated
 
 import torch
 
@@ -13,6 +14,7 @@ from einexus.models.event_extractor import DETECTOR_CHANNELS, NO_DILATION, STAGE
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_init import student_init, teacher_student
 from einexus.models.student_io import Student, StudentInfo, save_student
+from einexus.options import Opt
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 from einexus.train.lfd import Curve, EventInput, TrainParams, distil
@@ -93,13 +95,14 @@ def teacher_cache_step(
 def lfd_step(
     params: dict,
     extractor_file: Path,
-    cache_file: Path,
+    cache_file: Annotated[Path, Opt(flag="--cache")],
     sequences: list[Path],
     representation: str,
     dt_ms: int,
     losses: str,
     out: Path,
     run_id: Path,
+    *,
     measure: StudentMeasure | None = None,
     curve_every: int = 0,
     rule: str = "lfd",

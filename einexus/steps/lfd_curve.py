@@ -23,6 +23,7 @@ import contextlib
 import copy
 import dataclasses
 from pathlib import Path
+from typing import Annotated
 
 import pandas as pd
 
@@ -41,6 +42,7 @@ from einexus.evaluate.summary import summarize
 from einexus.io import read_curve_points, write_csv, write_curve_points
 from einexus.models.student_init import STUDENT_INITS, student_init
 from einexus.models.student_io import load_student
+from einexus.options import Opt
 from einexus.provenance import provenance
 from einexus.report.figure_lfd_steps import plot_lfd_steps
 from einexus.steps.lfd import lfd_step
@@ -72,16 +74,16 @@ def subset_auc(ev: Evaluator, pairs: pd.DataFrame, seqs: dict[str, Sequence], co
 
 def lfd_curve_step(
     params: dict,
-    init: str,
+    init: Annotated[str, Opt(flag="--student-init", choices=STUDENT_INITS)],
     extractor_file: Path,
-    cache_file: Path,
-    sequences: list[Path],
-    test_image_features: Path,
-    test_pairs: Path,
+    cache_file: Annotated[Path, Opt(flag="--cache")],
+    sequences: Annotated[list[Path], "rectified training sequences"],
+    test_image_features: Annotated[Path, Opt("the test image-feature store", flag="--image-features")],
+    test_pairs: Annotated[Path, "the MVSEC-RPE pairs file"],
     test_sequences: list[Path],
     infer_dt_ms: int,
-    out_student: Path,
-    out_csv: Path,
+    out_student: Annotated[Path, Opt("the distilled student", flag="--out")],
+    out_csv: Annotated[Path, Opt(flag="--csv")],
     run_id: Path,
 ) -> None:
     """Distil the main student from ``init``, measuring it along the way (module docstring)."""
@@ -117,7 +119,8 @@ def lfd_curve_step(
 
         lfd_step(
             training, extractor_file, cache_file, sequences, lfd["representation"], lfd["dt_ms"],
-            lfd["losses"], out_student, run_id, measure, int(curve["every"]), rule="lfd_curve",
+            lfd["losses"], out_student, run_id, measure=measure, curve_every=int(curve["every"]),
+            rule="lfd_curve",
         )  # fmt: skip
         info = load_student(out_student)[1]
         rows = [
@@ -151,7 +154,11 @@ def gather_curves(curves: list[pd.DataFrame]) -> pd.DataFrame:
 
 
 def figure_lfd_steps_step(
-    params: dict, curves: list[Path], out_csv: Path, out_png: Path, run_id: Path
+    params: dict,
+    curves: Annotated[list[Path], "lfd-curve CSVs"],
+    out_csv: Annotated[Path, Opt(flag="--out")],
+    out_png: Annotated[Path, Opt(flag="--figure")],
+    run_id: Path,
 ) -> None:
     """``results/figure_lfd_steps.{csv,png}`` from the per-{extractor, init} curve CSVs."""
     prov = provenance(params, params.get("seed"))

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import copy
 from pathlib import Path
+from typing import Annotated
 
 import pandas as pd
 
@@ -25,9 +26,10 @@ from einexus.evaluate.summary import summarize
 from einexus.io import read_curve_points, write_csv, write_curve_points
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import INITS
+from einexus.options import Opt
 from einexus.pairs_file import pair_pose
 from einexus.report.figure_lightglue_steps import plot_curve
-from einexus.steps.lightglue import lightglue_step
+from einexus.steps.lightglue import Init, InitFrom, TrainingPairs, lightglue_step
 
 VALIDATION = ("val_precision", "val_recall")
 COLUMNS = ["step", "matcher", "rpe_auc@20", *VALIDATION, "num_pairs", "extractor", "student_source", "run_id"]
@@ -56,21 +58,21 @@ class CurvePairs:
 
 def lightglue_curve_step(
     params: dict,
-    init: str,
-    init_from: str | None,
+    init: Init,
+    init_from: InitFrom,
     extractor_file: Path,
-    images_file: Path,
-    events_file: Path,
-    student_file: Path,
-    train_pairs: Path,
-    train_sequences: list[Path],
-    test_image_features: Path,
-    test_pairs: Path,
+    images_file: Annotated[Path, Opt("lightglue-images output", flag="--images")],
+    events_file: Annotated[Path, Opt("lightglue-events output", flag="--events")],
+    student_file: Annotated[Path, Opt(flag="--student")],
+    train_pairs: TrainingPairs,
+    train_sequences: Annotated[list[Path], Opt("rectified training sequences", flag="--sequences")],
+    test_image_features: Annotated[Path, Opt("the test image-feature store", flag="--image-features")],
+    test_pairs: Annotated[Path, "the MVSEC-RPE pairs file"],
     test_sequences: list[Path],
     infer_dt_ms: int,
-    out_matcher: Path,
-    out_csv: Path,
-    out_png: Path,
+    out_matcher: Annotated[Path, Opt("the trained matcher", flag="--out")],
+    out_csv: Annotated[Path, Opt(flag="--csv")],
+    out_png: Annotated[Path, Opt(flag="--figure")],
     run_id: Path,
 ) -> None:
     """Train with the curve's schedule, measuring the test AUC@20 along the way (module docstring)."""
@@ -99,7 +101,7 @@ def lightglue_curve_step(
 
         lightglue_step(
             training, OURS, init, init_from, extractor_file, images_file, events_file, student_file,
-            train_pairs, train_sequences, out_matcher, run_id, on_validate,
+            train_pairs, train_sequences, out_matcher, run_id, on_validate=on_validate,
         )  # fmt: skip
         rows = [{"step": s, "matcher": INITS[init], **v} for s, v in sorted(points.items())]
         rows.append({"step": 0, "matcher": "MNN", "rpe_auc@20": mnn})

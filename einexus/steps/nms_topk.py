@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import pandas as pd
@@ -40,6 +41,7 @@ from einexus.features import (
     student_event_outputs,
 )
 from einexus.io import write_csv
+from einexus.options import Opt
 from einexus.pairs_file import pair_pose
 from einexus.provenance import provenance
 from einexus.report.figure_nms_topk import plot_nms_topk
@@ -144,13 +146,13 @@ def _paper_value(reference: pd.DataFrame, metric: str, setting: DetectionConfig)
 def figure_nms_topk_step(
     params: dict,
     extractor_file: Path,
-    student_file: Path,
-    matcher_file: Path,
+    student_file: Annotated[Path, Opt(flag="--student")],
+    matcher_file: Annotated[Path, "the student's trained LightGlue"],
     pairs: Path,
     sequences: list[Path],
     infer_dt_ms: int,
-    out_csv: Path,
-    out_png: Path,
+    out_csv: Annotated[Path, Opt(flag="--out")],
+    out_png: Annotated[Path, Opt(flag="--figure")],
     run_id: Path,
 ) -> None:
     """The sweep's CSV (one row per metric and setting), its three-panel PNG and its MLflow run."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
@@ -29,7 +30,8 @@ from einexus.models.reconstruction import (
     save_reconstructor,
 )
 from einexus.models.registry import load_image_extractor
-from einexus.names import BASELINE_DISPLAY_NAMES, TRAINABLE_BASELINES
+from einexus.names import BASELINE_DISPLAY_NAMES, BASELINES, TRAINABLE_BASELINES
+from einexus.options import Opt
 from einexus.provenance import provenance
 from einexus.reconstruct import reconstruct_sequence, sequence_events, sequence_voxels
 from einexus.tracking import job_run
@@ -48,7 +50,7 @@ def download_firenet_step(params: dict, out: Path) -> None:
 def reconstructed_features_step(
     params: dict,
     extractor_file: Path,
-    reconstructions: list[Path],
+    reconstructions: Annotated[list[Path], "one per test sequence"],
     pairs: Path,
     sequences: list[Path],
     out: Path,
@@ -109,7 +111,11 @@ def _training_sequences(paths: list[Path], num_bins: int, normalize: bool) -> li
 
 
 def train_reconstruction_step(
-    params: dict, method: str, sequences: list[Path], out: Path, run_id: Path
+    params: dict,
+    method: Annotated[str, Opt(choices=TRAINABLE_BASELINES)],
+    sequences: Annotated[list[Path], "rectified training sequences"],
+    out: Path,
+    run_id: Path,
 ) -> None:
     """Train E2VID+ or HyperE2VID (``train.reconstruction``); resumes from ``<out>.ckpt``."""
     cfg = params["baselines"]
@@ -146,7 +152,12 @@ def train_reconstruction_step(
 
 
 def reconstruct_step(
-    params: dict, method: str, weights: Path, sequence: Path, out: Path, run_id: Path
+    params: dict,
+    method: Annotated[str, Opt(choices=BASELINES)],
+    weights: Path,
+    sequence: Path,
+    out: Path,
+    run_id: Path,
 ) -> None:
     """Reconstruct one sequence (``einexus.reconstruct``); its MSE and SSIM against the frames to MLflow."""
     model, source = load_reconstructor(method, weights)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 from dataclasses import replace
 from pathlib import Path
+from typing import Annotated
 
 from einexus.data.reconstructed import Reconstruction
 from einexus.data.reproject import write_reprojected
@@ -26,7 +27,8 @@ from einexus.evaluate.rig import evaluate_rig_pairs
 from einexus.evaluate.summary import summarize, summary_metrics
 from einexus.features import DetectionConfig, Features, image_features, student_window_features
 from einexus.io import write_csv
-from einexus.names import BASELINE_DISPLAY_NAMES
+from einexus.names import BASELINE_DISPLAY_NAMES, BASELINES
+from einexus.options import Opt
 from einexus.provenance import provenance
 from einexus.steps.data import sequence_seed, synthetic_spec
 from einexus.tracking import job_run
@@ -49,7 +51,13 @@ def rig_spec(params: dict, sequence: str) -> tuple[SequenceSpec, RigCameraSpec]:
     return replace(recording, duration_s=rig["duration_s"]), camera
 
 
-def synthesize_rig_step(params: dict, sequence: str, event_out: Path, rgb_out: Path, run_id: Path) -> None:
+def synthesize_rig_step(
+    params: dict,
+    sequence: str,
+    event_out: Annotated[Path, "the event camera's sequence file"],
+    rgb_out: Annotated[Path, "the RGB camera's sequence file"],
+    run_id: Path,
+) -> None:
     """Render one rig recording into the event camera's and the RGB camera's sequence files."""
     spec, camera = rig_spec(params, sequence)
     prov = provenance(params, spec.seed)
@@ -119,7 +127,7 @@ def _reconstructions(
 
 def rig_rpe_step(
     params: dict,
-    method: str,
+    method: Annotated[str, Opt(choices=("ours", *BASELINES))],
     extractor_file: Path,
     event_sequences: list[Path],
     rgb_sequences: list[Path],
@@ -127,9 +135,9 @@ def rig_rpe_step(
     out: Path,
     summary: Path,
     run_id: Path,
-    student_file: Path | None = None,
-    reconstructions: list[Path] | None = None,
-    matcher_file: Path | None = None,
+    student_file: Annotated[Path | None, Opt("the distilled student (method ours)", flag="--student")] = None,
+    reconstructions: Annotated[list[Path] | None, "one per test sequence"] = None,
+    matcher_file: Annotated[Path | None, "rig-lightglue output (method ours)"] = None,
 ) -> None:
     """Event camera vs RGB camera on ``evimo2.num_pairs`` evenly spaced test frames: per-pair CSV ``out`` and
     the one-row ``summary`` (task ``rpe``, dataset ``evimo2``).

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
@@ -21,7 +22,8 @@ from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.jobs import JobModels, select_frames
 from einexus.features import DetectionConfig, image_features, student_window_features
-from einexus.steps.lightglue import OURS, MatcherSpec, train_matcher
+from einexus.options import Opt
+from einexus.steps.lightglue import OURS, Init, InitFrom, MatcherSpec, train_matcher
 from einexus.steps.rig import open_rig
 from einexus.train.lightglue_data import View, labelled_pair, stack_pairs
 
@@ -38,11 +40,11 @@ def frame_depth(seq: Sequence, index: int) -> np.ndarray:
 
 def rig_lightglue_step(
     params: dict,
-    init: str,
-    init_from: str | None,
+    init: Init,
+    init_from: InitFrom,
     extractor_file: Path,
-    student_file: Path,
-    event_sequences: list[Path],
+    student_file: Annotated[Path, Opt("the rig's distilled student", flag="--student")],
+    event_sequences: Annotated[list[Path], "rig training sequences"],
     rgb_sequences: list[Path],
     out: Path,
     run_id: Path,

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Annotated
 
 from einexus.io import write_csv
+from einexus.options import Opt
 from einexus.provenance import provenance
 from einexus.report.figure_temporal import plot_temporal, temporal_table
 from einexus.report.summaries import load_summaries
@@ -16,11 +19,11 @@ def table_step(
     params: dict,
     table: str,
     summaries: list[Path],
-    out_csv: Path,
-    out_md: Path,
-    out_runs: Path,
+    out_csv: Annotated[Path, Opt(flag="--out")],
+    out_md: Annotated[Path, Opt(flag="--markdown")],
+    out_runs: Annotated[Path, Opt("each row's MLflow run id (CSV)", flag="--runs")],
     run_id: Path,
-    not_run: tuple[str, ...] = (),
+    not_run: Annotated[Sequence[str], Opt("extractor|method|matcher|reason, repeated", repeat=True)] = (),
 ) -> None:
     """Table ``table`` (one of ``report.tables.TABLES``) as CSV and Markdown; row run ids in ``out_runs``.
 
@@ -41,7 +44,11 @@ def table_step(
 
 
 def figure_temporal_step(
-    params: dict, summaries: list[Path], out_csv: Path, out_png: Path, run_id: Path
+    params: dict,
+    summaries: list[Path],
+    out_csv: Annotated[Path, Opt(flag="--out")],
+    out_png: Annotated[Path, Opt(flag="--figure")],
+    run_id: Path,
 ) -> None:
     """Fig. 6: its rows as CSV and the two-panel PNG."""
     prov = provenance(params, params.get("seed"))
