@@ -97,19 +97,9 @@ def _cmd_ec_benchmark(args: argparse.Namespace) -> None:
 
 
 def _cmd_figure_pairs(args: argparse.Namespace) -> None:
-    from einexus.pairs_file import read_pairs
-    from einexus.report.figure_pairs import figure_benchmark_pairs
+    from einexus.steps.figure_pairs import figure_pairs_step
 
-    params = _params(args.params)
-    sequences = {p.stem: p for p in args.sequences}
-    figure_benchmark_pairs(
-        read_pairs(args.pairs),
-        sequences,
-        args.out,
-        params["benchmark"]["figure_pairs"],
-        params["benchmark"]["mvsec"]["event_dt_s"],
-        params["seed"],
-    )
+    figure_pairs_step(_params(args.params), args.pairs, args.sequences, args.out, args.run_id)
 
 
 def _cmd_image_extractor(args: argparse.Namespace) -> None:
@@ -588,6 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pairs", type=Path, required=True)
     p.add_argument("--sequences", type=Path, nargs="+", required=True)
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--run-id", type=Path, required=True)
 
     p = add("image-extractor", _cmd_image_extractor, "import or train an image extractor; its homography MMA")
     p.add_argument("--params", required=True)

@@ -3,6 +3,7 @@ display name, a legend entry for every kind of mark, and a note where an AUC is 
 
 from __future__ import annotations
 
+import json
 import math
 
 import matplotlib.pyplot as plt
@@ -118,3 +119,31 @@ def test_benchmark_pairs_say_what_the_green_lines_are(tmp_path, drawn):
     green = [line for line in ax.lines if line.get_color() == "limegreen"]
     assert 0 < len(green) <= 5 and (tmp_path / "f.png").stat().st_size > 10_000
     assert np.isfinite(np.concatenate([line.get_ydata() for line in green])).all()
+
+
+def test_the_figure_pairs_command_records_its_run(tmp_path, monkeypatch, drawn):
+    import mlflow
+
+    from einexus import tracking
+    from einexus.cli import run
+
+    previous = mlflow.get_tracking_uri()
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    tracking.init_tracking(tmp_path / "artifacts", stages=("benchmark",))
+    seq = write_tiny_sequence(tmp_path / "tiny.h5", "tiny", seed=0)
+    pairs = write_tiny_pairs(tmp_path / "pairs.csv", [seq], [(4, 6), (5, 8)])
+    params = {"seed": 0, "benchmark": {"figure_pairs": 2, "mvsec": {"event_dt_s": 0.2}}}
+    out = tmp_path / "results" / "figure_benchmark_pairs.png"
+    argv = ["figure-pairs", "--params", json.dumps(params), "--pairs", str(pairs), "--sequences", str(seq),
+            "--out", str(out), "--run-id", f"{out}.run_id"]  # fmt: skip
+    try:
+        assert run(argv) == 0
+        got = mlflow.MlflowClient(tracking_uri=tracking.tracking_uri()).get_run(
+            (tmp_path / "results" / "figure_benchmark_pairs.png.run_id").read_text().strip()
+        )
+    finally:
+        mlflow.set_tracking_uri(previous)
+    assert out.stat().st_size > 10_000 and len(drawn) == 1 and len(drawn[0].axes) == 2
+    assert got.info.status == "FINISHED" and got.data.tags["rule"] == got.data.params["job"]
+    assert got.data.params["job"] == "figure_benchmark_pairs"
+    assert got.data.params["benchmark.figure_pairs"] == "2"

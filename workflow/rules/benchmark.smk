@@ -30,7 +30,8 @@ rule figure_benchmark_pairs:
         pairs=MVSEC_PAIRS,
         sequences=[rectified(s) for s in MVSEC_TEST],
     output:
-        "results/figure_benchmark_pairs.png",
+        png="results/figure_benchmark_pairs.png",
+        run_id="results/figure_benchmark_pairs.png.run_id",
     params:
         cfg=lambda w: params_json("benchmark"),
     log:
@@ -39,4 +40,4 @@ rule figure_benchmark_pairs:
         "logs/bench/figure_benchmark_pairs.tsv"
     shell:
         "einexus figure-pairs --params {params.cfg:q} --pairs {input.pairs} --sequences {input.sequences}"
-        " --out {output} &> {log}"
+        " --out {output.png} --run-id {output.run_id} &> {log}"
