@@ -53,10 +53,10 @@ from einexus.pairs_file import POSE_COLUMNS, pair_pose, read_pairs
 
 METHODS = (IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS)
 BASELINES = tuple(BASELINE_DISPLAY_NAMES.values())
-METHOD_SLUGS = {  # file names
+METHOD_SLUGS = {  # file names, in the order the command line lists them
     "image-image": IMAGE_IMAGE,
-    "ours": OURS,
     "teacher-events": TEACHER_ON_EVENTS,
+    "ours": OURS,
     **BASELINE_DISPLAY_NAMES,
 }
 TASK_METHODS = {"rpe": METHODS + BASELINES, "similarity": (OURS, TEACHER_ON_EVENTS, *BASELINES)}

@@ -20,6 +20,7 @@ models run there), and the table reports the median over all pairs and repeats. 
 
 from __future__ import annotations
 
+import collections.abc
 import contextlib
 import dataclasses
 import re
@@ -28,7 +29,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import numpy as np
 import pandas as pd
@@ -50,7 +51,8 @@ from einexus.features import (
 )
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.reconstruction import Reconstructor, load_reconstructor
-from einexus.names import BASELINE_DISPLAY_NAMES
+from einexus.names import BASELINE_DISPLAY_NAMES, BASELINES
+from einexus.options import Opt
 from einexus.provenance import provenance
 from einexus.reconstruct import to_uint8, window_voxel
 from einexus.report.inference_time import STAGES, write_inference_table
@@ -224,18 +226,26 @@ class BaselineFiles:
 def inference_time_step(
     params: dict,
     extractor_files: list[Path],
-    student_files: list[Path],
-    matcher_files: list[Path],
+    student_files: Annotated[list[Path], Opt("one per extractor file", flag="--students")],
+    matcher_files: Annotated[list[Path], "each student's LightGlue"],
     pairs: Path,
     sequences: list[Path],
     out: Path,
     markdown: Path,
     run_id: Path,
-    baselines: list[BaselineFiles] = (),
+    baselines: Annotated[collections.abc.Sequence[str], Opt("baselines to time", choices=BASELINES)] = (),
+    baseline_weights: Annotated[collections.abc.Sequence[Path], "one per baseline"] = (),
+    baseline_extractor_files: Annotated[collections.abc.Sequence[Path], "one per baseline"] = (),
+    baseline_matcher_files: Annotated[collections.abc.Sequence[Path], "Image-Image LightGlue"] = (),
 ) -> None:
     """Time Ours with MNN and with LightGlue for each (extractor, student, LightGlue) triple, and each
-    baseline of ``baselines`` with MNN and the Image-Image LightGlue; the configured baselines without
-    files are rows that say they were not run."""
+    baseline of ``baselines`` (with its weights, image extractor and Image-Image LightGlue, by position)
+    with MNN and that LightGlue; the configured baselines without files are rows that say they were not
+    run."""
+    per_baseline = (baselines, baseline_weights, baseline_extractor_files, baseline_matcher_files)
+    if len({len(values) for values in per_baseline}) != 1:
+        raise EinexusError("inference-time: give one weights, extractor and LightGlue file per baseline")
+    timed_baselines = [BaselineFiles(*files) for files in zip(*per_baseline, strict=True)]
     if not len(extractor_files) == len(student_files) == len(matcher_files) > 0:
         raise EinexusError(
             "inference-time: give one student and one LightGlue file per extractor file, got "
@@ -273,7 +283,7 @@ def inference_time_step(
                     row = pipeline_row(_to_device(models, device), seqs, table, detection, timing)
                     rows.append(row | {"device": device_label(device), "num_pairs": len(table)})
                     run.log_metrics({f"{_slug(row)}_{s}": row[s] for s in STAGES})
-            for files in baselines:
+            for files in timed_baselines:
                 network, _ = load_reconstructor(files.method, files.weights)
                 network.to(device)
                 with_lightglue = JobModels.load(
@@ -286,7 +296,7 @@ def inference_time_step(
                     row = pipeline_row(_to_device(models, device), seqs, table, detection, timing, network)
                     rows.append(row | {"device": device_label(device), "num_pairs": len(table)})
                     run.log_metrics({f"{_slug(row)}_{s}": row[s] for s in STAGES})
-            timed = {f.method for f in baselines}
+            timed = set(baselines)
             not_timed = {
                 BASELINE_DISPLAY_NAMES[b]: f"no {BASELINE_DISPLAY_NAMES[b]} weights (baselines.weights.{b})"
                 for b in params["baselines"]["methods"]
