@@ -10,6 +10,8 @@ import re
 # models.registry.ARCHITECTURES' keys and display names, in the tables' row order
 EXTRACTORS = ("superpoint", "silk", "disk")
 EXTRACTOR_DISPLAY_NAMES = {"superpoint": "SuperPoint", "silk": "SiLK", "disk": "DISK"}
+# Those the workflow trains itself when no weights are given (train.image_extractor); DISK's are bundled
+TRAINABLE_EXTRACTORS = ("superpoint", "silk")
 
 # models.reconstruction.RECONSTRUCTION_METHODS' keys and display names
 BASELINES = ("e2vid_plus", "hypere2vid", "firenet")

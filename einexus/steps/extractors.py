@@ -40,10 +40,10 @@ from einexus.evaluate.homography import (
 from einexus.io import atomic_path
 from einexus.models.checkpoints import ImageExtractor
 from einexus.models.registry import check_extractor, load_official, save_image_extractor
+from einexus.names import TRAINABLE_EXTRACTORS
 from einexus.provenance import provenance
 from einexus.tracking import JobRun, job_run
 from einexus.train.image_extractor import (
-    TRAINABLE,
     StepCallback,
     TrainingConfig,
     TrainingImages,
@@ -129,7 +129,7 @@ def image_extractor_step(
     check_extractor(extractor)
     cfg, seed = params["extractors"], int(params["seed"])
     weights = cfg[extractor]["weights"]
-    train = weights is None and extractor in TRAINABLE
+    train = weights is None and extractor in TRAINABLE_EXTRACTORS
     device = resolve_device(cfg["device"])
     images_cfg = cfg["images"]
     eval_cfg = EvalConfig.from_config(cfg["homography_eval"])

@@ -81,9 +81,9 @@ from einexus.errors import EinexusError
 from einexus.models.checkpoints import ImageExtractor
 from einexus.models.keypoints import sample_descriptors
 from einexus.models.registry import new_image_extractor
+from einexus.names import TRAINABLE_EXTRACTORS
 from einexus.train.checkpointing import deterministic_algorithms, resume_or_start, save_checkpoint
 
-TRAINABLE = ("superpoint", "silk")
 SIMILARITY_CHUNK = 1 << 22  # entries of one block of the dense similarity matrix (16 MiB in float32)
 PATCH = 5  # side of the neighbourhoods ``localisation_margin`` correlates
 LOCAL_RADIUS = 4  # largest shift ``localisation_margin`` tries: half a SuperPoint cell
@@ -134,11 +134,11 @@ class TrainingConfig:
 
 def resolve_training_config(training: Mapping, extractor: str) -> dict:
     """The flat training config of ``extractor``: shared keys, then the architecture's own overrides."""
-    if extractor not in TRAINABLE:
+    if extractor not in TRAINABLE_EXTRACTORS:
         raise EinexusError(
-            f"no self-supervised training for {extractor!r}; trainable: {', '.join(TRAINABLE)}"
+            f"no self-supervised training for {extractor!r}; trainable: {', '.join(TRAINABLE_EXTRACTORS)}"
         )
-    shared = {key: value for key, value in training.items() if key not in TRAINABLE}
+    shared = {key: value for key, value in training.items() if key not in TRAINABLE_EXTRACTORS}
     return {**shared, **training[extractor]}
 
 

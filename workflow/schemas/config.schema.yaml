@@ -1,5 +1,6 @@
 $schema: "http://json-schema.org/draft-07/schema#"
 description: einexus configuration, after the chosen preset has been merged in
+# names.X (an item of a list, or a key) stands for the names of einexus.names.X (einexus.config.load_schema)
 type: object
 additionalProperties: false
 required: [preset, seed, mlflow, mvsec, download, synthetic, benchmark, extractors, lfd, lightglue, evaluation,
@@ -37,7 +38,9 @@ definitions:
       brightness: {type: number, minimum: 0, maximum: 1}
       contrast: {type: number, minimum: 0, maximum: 2}
       noise_std: {type: number, minimum: 0, maximum: 1}
-  representation: {type: string, enum: [voxel, stack, time_surface]}
+  extractor: {type: string, enum: [names.EXTRACTORS]}
+  baseline: {type: string, enum: [names.BASELINES]}
+  representation: {type: string, enum: [names.REPRESENTATION_NAMES]}
   losses: {type: string, enum: [score, desc, score+desc, feats+score+desc]}
   dt_ms: {type: integer, minimum: 1, maximum: 10000}
   per_kind_int:
@@ -151,7 +154,7 @@ properties:
         type: array
         minItems: 1
         uniqueItems: true
-        items: {type: string, enum: [superpoint, silk, disk]}
+        items: {$ref: "#/definitions/extractor"}
       lfd_crop:
         oneOf:
           - {type: "null"}
@@ -198,8 +201,8 @@ properties:
         type: array
         minItems: 1
         uniqueItems: true
-        items: {type: string, enum: [superpoint, silk, disk]}
-      baseline: {type: string, enum: [e2vid_plus, hypere2vid]}
+        items: {$ref: "#/definitions/extractor"}
+      baseline: {type: string, enum: [names.TRAINABLE_BASELINES]}
       num_pairs: {type: integer, minimum: 1}
       synthetic:
         type: object
@@ -294,12 +297,10 @@ properties:
   extractors:
     type: object
     additionalProperties: false
-    required: [device, superpoint, silk, disk, images, training, homography_eval]
+    required: [device, names.EXTRACTORS, images, training, homography_eval]
     properties:
       device: {type: string, enum: [auto, cpu, cuda]}
-      superpoint: {$ref: "#/definitions/extractor_weights"}
-      silk: {$ref: "#/definitions/extractor_weights"}
-      disk: {$ref: "#/definitions/extractor_weights"}
+      names.EXTRACTORS: {$ref: "#/definitions/extractor_weights"}
       images:
         type: object
         additionalProperties: false
@@ -315,11 +316,10 @@ properties:
       training:
         type: object
         additionalProperties: false
-        required: [superpoint, silk, weight_decay, warmup_steps, temperature, keypoint_weight,
+        required: [names.TRAINABLE_EXTRACTORS, weight_decay, warmup_steps, temperature, keypoint_weight,
                    match_tolerance_px, frame_probability, checkpoint_every, log_every, homography, photometric]
         properties:
-          superpoint: {$ref: "#/definitions/extractor_training"}
-          silk: {$ref: "#/definitions/extractor_training"}
+          names.TRAINABLE_EXTRACTORS: {$ref: "#/definitions/extractor_training"}
           weight_decay: {type: number, minimum: 0}
           warmup_steps: {type: integer, minimum: 0}
           temperature: {type: number, exclusiveMinimum: 0}
@@ -374,9 +374,7 @@ properties:
         type: object
         additionalProperties: false
         properties:
-          superpoint: {type: integer, minimum: 1}
-          silk: {type: integer, minimum: 1}
-          disk: {type: integer, minimum: 1}
+          names.EXTRACTORS: {type: integer, minimum: 1}
       student:
         type: object
         additionalProperties: false
@@ -388,9 +386,7 @@ properties:
               - type: object
                 additionalProperties: false
                 properties:
-                  superpoint: {$ref: "#/definitions/student_init"}
-                  silk: {$ref: "#/definitions/student_init"}
-                  disk: {$ref: "#/definitions/student_init"}
+                  names.EXTRACTORS: {$ref: "#/definitions/student_init"}
           finetune_lr: {type: number, exclusiveMinimum: 0}  # a teacher-initialised student's (lfd.lr: from scratch)
           pooled: {$ref: "#/definitions/student_width"}
           full_resolution: {$ref: "#/definitions/student_width"}
@@ -398,15 +394,13 @@ properties:
             type: object
             additionalProperties: false
             properties:
-              superpoint: {$ref: "#/definitions/student_dilations"}
-              silk: {$ref: "#/definitions/student_dilations"}
-              disk: {$ref: "#/definitions/student_dilations"}
+              names.EXTRACTORS: {$ref: "#/definitions/student_dilations"}
       ablations:
         type: object
         additionalProperties: false
         required: [extractor, representations, losses, dt_ms]
         properties:
-          extractor: {type: string, enum: [superpoint, silk, disk]}
+          extractor: {$ref: "#/definitions/extractor"}
           representations: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/representation"}}
           losses: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/losses"}}
           dt_ms: {type: array, minItems: 1, uniqueItems: true, items: {$ref: "#/definitions/dt_ms"}}
@@ -436,18 +430,16 @@ properties:
         type: object
         additionalProperties: false
         properties:
-          superpoint: {type: [string, "null"], minLength: 1}
-          silk: {type: [string, "null"], minLength: 1}
-          disk: {type: [string, "null"], minLength: 1}
-      finetune: {type: array, uniqueItems: true, items: {type: string, enum: [superpoint, silk, disk]}}
-      figure_extractor: {type: string, enum: [superpoint, silk, disk]}
+          names.EXTRACTORS: {type: [string, "null"], minLength: 1}
+      finetune: {type: array, uniqueItems: true, items: {$ref: "#/definitions/extractor"}}
+      figure_extractor: {$ref: "#/definitions/extractor"}
       curve:
         type: object
         additionalProperties: false
         required: [extractor, init, steps, every, num_pairs]
         properties:
-          extractor: {type: string, enum: [superpoint, silk, disk]}
-          init: {type: string, enum: [scratch, finetune]}
+          extractor: {$ref: "#/definitions/extractor"}
+          init: {type: string, enum: [names.TRAINED_LIGHTGLUE_INITS]}
           steps: {type: integer, minimum: 1}
           every: {type: integer, minimum: 1}
           num_pairs: {type: integer, minimum: 1}
@@ -483,7 +475,7 @@ properties:
         additionalProperties: false
         required: [extractor, nms_radii, top_k, num_pairs, num_frames]
         properties:
-          extractor: {type: string, enum: [superpoint, silk, disk]}
+          extractor: {$ref: "#/definitions/extractor"}
           nms_radii: {type: array, minItems: 1, uniqueItems: true, items: {type: integer, minimum: 0}}
           top_k: {type: array, minItems: 1, uniqueItems: true, items: {type: integer, minimum: 1}}
           num_pairs: {type: integer, minimum: 1}
@@ -493,16 +485,15 @@ properties:
     additionalProperties: false
     required: [methods, num_bins, weights, firenet, training, figure_frames]
     properties:
-      methods: {type: array, uniqueItems: true, items: {type: string, enum: [e2vid_plus, hypere2vid, firenet]}}
+      methods: {type: array, uniqueItems: true, items: {$ref: "#/definitions/baseline"}}
       num_bins: {type: integer, minimum: 1}
       weights:
         type: object
         additionalProperties: false
-        required: [e2vid_plus, hypere2vid, firenet]
+        required: [names.BASELINES]
         properties:
-          e2vid_plus: {type: [string, "null"], minLength: 1, not: {const: download}}
-          hypere2vid: {type: [string, "null"], minLength: 1, not: {const: download}}
-          firenet: {type: [string, "null"], minLength: 1}
+          names.TRAINABLE_BASELINES: {type: [string, "null"], minLength: 1, not: {const: download}}
+          firenet: {type: [string, "null"], minLength: 1}  # download: baselines.firenet's release
       firenet:
         type: object
         additionalProperties: false
@@ -540,8 +531,6 @@ properties:
       baselines:
         type: object
         additionalProperties: false
-        required: [e2vid_plus, hypere2vid, firenet]
+        required: [names.BASELINES]
         properties:
-          e2vid_plus: {type: string, enum: [superpoint, silk, disk]}
-          hypere2vid: {type: string, enum: [superpoint, silk, disk]}
-          firenet: {type: string, enum: [superpoint, silk, disk]}
+          names.BASELINES: {$ref: "#/definitions/extractor"}
