@@ -10,6 +10,7 @@ import re
 # models.registry.ARCHITECTURES' keys and display names, in the tables' row order
 EXTRACTORS = ("superpoint", "silk", "disk")
 EXTRACTOR_DISPLAY_NAMES = {"superpoint": "SuperPoint", "silk": "SiLK", "disk": "DISK"}
+EXTRACTOR_SHORT_NAMES = EXTRACTOR_DISPLAY_NAMES | {"superpoint": "SP"}  # the paper's inference-time "SP+MNN"
 # Those the workflow trains itself when no weights are given (train.image_extractor); DISK's are bundled
 TRAINABLE_EXTRACTORS = ("superpoint", "silk")
 

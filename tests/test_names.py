@@ -17,6 +17,7 @@ from einexus.names import (
     BASELINE_DISPLAY_NAMES,
     BASELINES,
     EXTRACTOR_DISPLAY_NAMES,
+    EXTRACTOR_SHORT_NAMES,
     EXTRACTORS,
     REPRESENTATION_NAMES,
     TRAINABLE_BASELINES,
@@ -25,7 +26,9 @@ from einexus.names import (
 
 
 def test_the_names_are_the_registries_keys():
-    assert EXTRACTORS == tuple(ARCHITECTURES) == tuple(EXTRACTOR_DISPLAY_NAMES)
+    assert (
+        EXTRACTORS == tuple(ARCHITECTURES) == tuple(EXTRACTOR_DISPLAY_NAMES) == tuple(EXTRACTOR_SHORT_NAMES)
+    )
     assert sorted(BASELINES) == sorted(RECONSTRUCTION_METHODS) == sorted(BASELINE_DISPLAY_NAMES)
     assert {name: cls.display_name for name, cls in RECONSTRUCTION_METHODS.items()} == BASELINE_DISPLAY_NAMES
     assert set(TRAINABLE_BASELINES) == set(BASELINES) - {"firenet"}

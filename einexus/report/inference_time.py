@@ -14,17 +14,16 @@ from typing import Any
 import pandas as pd
 
 from einexus.io import write_csv, write_text_atomic
-from einexus.names import EXTRACTOR_DISPLAY_NAMES, OURS
+from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTOR_SHORT_NAMES, OURS
 from einexus.report.reference import load_reference
 from einexus.report.tables import PAPER_SUFFIX, markdown_table
 
 STAGES = ("data_processing_ms", "extractor_ms", "matcher_ms")
-SHORT_NAMES = {"superpoint": "SP", "silk": "SiLK", "disk": "DISK"}  # the paper's model column
 
 
 def model_name(extractor: str, matcher: str) -> str:
     """``SP+MNN``, ``SiLK+LG``: the paper does not tell LightGlue inits apart in this table."""
-    return f"{SHORT_NAMES[extractor]}+{'LG' if matcher.startswith('LG') else matcher}"
+    return f"{EXTRACTOR_SHORT_NAMES[extractor]}+{'LG' if matcher.startswith('LG') else matcher}"
 
 
 def _paper() -> dict[tuple[str, str], dict[str, float]]:
@@ -47,8 +46,9 @@ def inference_table(
     rows: list[dict[str, Any]], run_id: str, not_timed: dict[str, str] | None = None
 ) -> pd.DataFrame:
     """The table: one row per timed pipeline, then one per baseline of ``not_timed`` (method -> reason)
-    and model where the paper has that row (FireNet, not in the paper: every timed model)."""
+    and model where the paper has that row (a method the paper has no row of, FireNet: every timed model)."""
     paper = _paper()
+    paper_methods = {method for method, _ in paper}
     out = []
     for r in rows:
         model = model_name(r["extractor"], r["matcher"])
@@ -72,7 +72,7 @@ def inference_table(
     for method, reason in (not_timed or {}).items():
         for model in timed_models:
             values = _paper_values(paper, method, model)
-            if method == "FireNet" or any(not math.isnan(v) for v in values.values()):
+            if method not in paper_methods or any(not math.isnan(v) for v in values.values()):
                 out.append(
                     {"method": method, "model": model, **dict.fromkeys(STAGES, math.nan), **values,
                      "weights": f"not run: {reason}", "run_id": ""}
