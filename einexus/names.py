@@ -41,6 +41,8 @@ PRESET_ENV_VAR = "EINEXUS_PRESET"  # the run's scale preset, set by common.smk f
 # The methods, as the tables and MLflow name them: the frame extractor on the frames, the distilled student on
 # the events, and the frozen frame extractor on an event-count image
 IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS = "Image-Image", "Ours", "Teacher on events"
+# Their slugs in file names and on the command line (a student's files: ours-{student}; a baseline's: its key)
+METHOD_SLUGS = {"image-image": IMAGE_IMAGE, "teacher-events": TEACHER_ON_EVENTS, "ours": OURS}
 
 # The event representations a student reads (einexus.events.REPRESENTATIONS), in the paper's order (Table 4)
 REPRESENTATION_NAMES = ("voxel", "stack", "time_surface")

@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from einexus import names
 from einexus.data.sequence import Sequence, open_sequences
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate import pose, similarity
@@ -53,12 +54,7 @@ from einexus.pairs_file import POSE_COLUMNS, pair_pose, read_pairs
 
 METHODS = (IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS)
 BASELINES = tuple(BASELINE_DISPLAY_NAMES.values())
-METHOD_SLUGS = {  # file names, in the order the command line lists them
-    "image-image": IMAGE_IMAGE,
-    "teacher-events": TEACHER_ON_EVENTS,
-    "ours": OURS,
-    **BASELINE_DISPLAY_NAMES,
-}
+METHOD_SLUGS = {**names.METHOD_SLUGS, **BASELINE_DISPLAY_NAMES}  # file names, in the command line's order
 TASK_METHODS = {"rpe": METHODS + BASELINES, "similarity": (OURS, TEACHER_ON_EVENTS, *BASELINES)}
 COUNT_IMAGE = "count_image"  # the representation column of "Teacher on events"
 PAIR_COLUMNS = ["sequence", "view0", "view1", "event_t", "image_t", "image0_index", "image1_index"]

@@ -49,6 +49,7 @@ from einexus.names import (
     EXTRACTOR_DISPLAY_NAMES,
     EXTRACTORS,
     IMAGE_IMAGE,
+    LIGHTGLUE_INITS,
     OURS,
     REPRESENTATION_NAMES,
     TEACHER_ON_EVENTS,
@@ -80,10 +81,10 @@ MNN = "MNN"
 VOXEL = "voxel"
 FULL_LOSS = "+".join(LOSS_TERMS)
 CLAIMS = (
-    "Ours beats the reconstruction baselines",
+    f"{OURS} beats the reconstruction baselines",
     "LightGlue beats MNN",
     "f.t. beats f.s.",
-    "Ours beats Teacher on events",
+    f"{OURS} beats {TEACHER_ON_EVENTS}",
     "the voxel grid beats the other representations",
     "the full loss beats the partial losses",
     "the best inference Δt is the trained Δt",
@@ -459,7 +460,9 @@ def rpe_claims(
             for m in lightglue:
                 add(CLAIMS[1], (*g, method, m), (*g, method, MNN))
         for method in methods:
-            add(CLAIMS[2], (*g, method, "LG (f.t.)"), (*g, method, "LG (f.s.)"))
+            add(
+                CLAIMS[2], (*g, method, LIGHTGLUE_INITS["finetune"]), (*g, method, LIGHTGLUE_INITS["scratch"])
+            )
         for m in matchers:
             add(CLAIMS[3], (*g, OURS, m), (*g, TEACHER_ON_EVENTS, m))
     return out
@@ -580,7 +583,7 @@ def temporal_claims(evaluations: Sequence[Evaluation], refs: dict[str, pd.DataFr
         for metric in TEMPORAL_METRICS:
             pick = min if metric in LOWER_IS_BETTER else max
             paper = {
-                w: _lookup(ref, metric, method=f"Ours ({name})", train_dt_ms=dt, infer_dt_ms=w)
+                w: _lookup(ref, metric, method=f"{OURS} ({name})", train_dt_ms=dt, infer_dt_ms=w)
                 for w in windows.keys() | {dt}
             }
             b_sides = tuple(Side(f"infer Δt {w} ms", windows[w], paper=paper[w]) for w in others)

@@ -55,7 +55,8 @@ def plot_lfd_steps(df: pd.DataFrame, out_png: str | Path) -> None:
                     color=colour, ms=4,
                 )  # fmt: skip
                 handles.setdefault(
-                    f"0{init}", Line2D([], [], marker=marker, color=colour, ms=4, label=f"Ours, {init} init")
+                    f"0{init}",
+                    Line2D([], [], marker=marker, color=colour, ms=4, label=f"{OURS}, {init} init"),
                 )
             if metric == "rpe_auc@20":
                 # an AUC over no pairs (every pair failed) has nothing to draw: the panel says so instead
@@ -101,7 +102,7 @@ def plot_lfd_steps(df: pd.DataFrame, out_png: str | Path) -> None:
     )  # fmt: skip
     fig.suptitle(
         f"LFD main students against distillation steps (validation: held-out training frames; test: {on},"
-        " MNN; lines: Image-Image and Teacher on events on the same pairs)",
+        f" MNN; lines: {IMAGE_IMAGE} and {TEACHER_ON_EVENTS} on the same pairs)",
         fontsize=9,
     )
     with atomic_path(out_png) as tmp:

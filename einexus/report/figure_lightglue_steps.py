@@ -14,14 +14,14 @@ import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from einexus.io import atomic_path  # noqa: E402
-from einexus.names import EXTRACTOR_DISPLAY_NAMES  # noqa: E402
+from einexus.names import EXTRACTOR_DISPLAY_NAMES, OURS  # noqa: E402
 
 
 def curve_title(df: pd.DataFrame) -> str:
     """'DISK Ours, 20 test pairs': the extractor's display name and the pairs every point is measured on."""
     extractor = str(df["extractor"].iloc[0])
     name = EXTRACTOR_DISPLAY_NAMES.get(extractor, extractor)
-    return f"{name} Ours, {int(df['num_pairs'].iloc[0])} test pairs"
+    return f"{name} {OURS}, {int(df['num_pairs'].iloc[0])} test pairs"
 
 
 def plot_curve(df: pd.DataFrame, out_png: str | Path) -> None:

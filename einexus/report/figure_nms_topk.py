@@ -18,7 +18,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.ticker import FixedLocator, NullLocator  # noqa: E402
 
 from einexus.io import atomic_path  # noqa: E402
-from einexus.names import EXTRACTOR_DISPLAY_NAMES  # noqa: E402
+from einexus.names import EXTRACTOR_DISPLAY_NAMES, OURS  # noqa: E402
 
 PANELS = {  # metric -> (title, factor from the CSV's value to the axis, axis label)
     "repeatability@1": ("Repeatability@1", 1.0, "Repeatability@1"),
@@ -32,7 +32,7 @@ def sweep_title(df: pd.DataFrame) -> str:
     name = EXTRACTOR_DISPLAY_NAMES.get(str(df["extractor"].iloc[0]), str(df["extractor"].iloc[0]))
     pairs = int(df.loc[df["metric"].str.startswith("rpe_"), "num_items"].max())
     frames = int(df.loc[df["metric"] == "repeatability@1", "num_items"].max())
-    return f"{name} Ours, {pairs} pairs, {frames} frames"
+    return f"{name} {OURS}, {pairs} pairs, {frames} frames"
 
 
 def plot_nms_topk(df: pd.DataFrame, out_png: str | Path) -> None:

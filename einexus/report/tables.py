@@ -22,15 +22,23 @@ import pandas as pd
 
 from einexus.errors import DataError, EinexusError
 from einexus.io import write_csv_and_runs, write_text_atomic
-from einexus.names import EXTRACTOR_DISPLAY_NAMES, EXTRACTORS, IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS
+from einexus.names import (
+    BASELINE_DISPLAY_NAMES,
+    EXTRACTOR_DISPLAY_NAMES,
+    EXTRACTORS,
+    IMAGE_IMAGE,
+    LIGHTGLUE_INITS,
+    OURS,
+    TEACHER_ON_EVENTS,
+)
 from einexus.report.reference import load_reference
 from einexus.report.summaries import TASK_METRICS, Summary
 
 PAPER_SUFFIX = "_paper"
 INTER_METHODS = (TEACHER_ON_EVENTS, OURS)  # an event extractor against the frame extractor
-BASELINE_ORDER = ("E2VID+", "HyperE2VID")  # video reconstruction, then any other baseline by name
+BASELINE_ORDER = tuple(BASELINE_DISPLAY_NAMES.values())  # names.BASELINES' order, then any other by name
 # the paper's matchers; the released LightGlue (no training here: the anchor) before the f.t. started from it
-MATCHER_ORDER = ("MNN", "LG (f.s.)", "LG (released)", "LG (f.t.)")
+MATCHER_ORDER = ("MNN", *(LIGHTGLUE_INITS[init] for init in ("scratch", "released", "finetune")))
 REPRESENTATIONS = {
     "stack": "Event Stack",
     "time_surface": "Time Surface",

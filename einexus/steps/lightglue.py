@@ -21,6 +21,7 @@ from typing import Annotated
 import numpy as np
 import torch
 
+from einexus import names
 from einexus.data.sequence import Sequence, open_sequences
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.image_store import ImageFeatureStore, write_event_features, write_image_features
@@ -38,7 +39,8 @@ from einexus.tracking import job_run
 from einexus.train.lightglue import LightGlueParams, Validation, train_lightglue
 from einexus.train.lightglue_data import PairSet, build_pair_set, select_training_pairs
 
-METHOD_SLUGS = {"image-image": IMAGE_IMAGE, "ours": OURS}
+# the methods a LightGlue is trained for: the frame extractor's and the student's (not the teacher on events)
+METHOD_SLUGS = {slug: m for slug, m in names.METHOD_SLUGS.items() if m in (IMAGE_IMAGE, OURS)}
 BUNDLED = "bundled:"
 RELEASED = "released"  # matcher_io.INITS' key of an official checkpoint evaluated as it was published
 

@@ -10,7 +10,8 @@ from einexus import __version__
 from einexus.config import check_weight_files, command_line_config, ec_view, resolve
 from einexus.errors import ConfigError
 from einexus.names import BASELINE_DISPLAY_NAMES, EC_TEXT_FILES, EXTRACTORS, TRAINABLE_BASELINES, scene_of
-from einexus.names import LIGHTGLUE_INITS, PRESET_ENV_VAR, REPRESENTATION_NAMES
+from einexus.names import BASELINES, IMAGE_IMAGE, LIGHTGLUE_INITS, PRESET_ENV_VAR, REPRESENTATION_NAMES
+from einexus.names import METHOD_SLUGS, OURS, TRAINED_LIGHTGLUE_INITS
 
 try:
     CFG = resolve(
@@ -55,9 +56,9 @@ wildcard_constraints:
     dt_ms=r"[0-9]+",
     losses=r"[a-z+]+",
     student=rf"({'|'.join(REPRESENTATION_NAMES)})_dt[0-9]+_[a-z+]+",
-    method=r"image-image|teacher-events",
-    init=r"scratch|finetune",  # the trainings; the evaluation rules also take "released"
-    baseline=r"e2vid_plus|hypere2vid|firenet",
+    method="|".join(slug for slug, m in METHOD_SLUGS.items() if m != OURS),  # Ours' files: ours-{student}
+    init="|".join(TRAINED_LIGHTGLUE_INITS),  # the trainings; the evaluation rules also take "released"
+    baseline="|".join(BASELINES),
 
 
 def mvsec_raw(sequence, kind):

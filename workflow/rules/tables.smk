@@ -43,10 +43,10 @@ TABLES = {
 # Rows the workflow cannot produce offline, shown with their reason (einexus.report.tables.NotRun).
 NOT_RUN = {
     "table_rpe": [
-        f"{e}|{m}|LG (f.t.)|no official {e} image-image LightGlue offline (lightglue.official.{e})"
+        f"{e}|{m}|{LIGHTGLUE_INITS['finetune']}|no official {e} image-image LightGlue offline (lightglue.official.{e})"
         for e in LG["finetune"]
         if not lightglue_official(e)
-        for m in ["Image-Image", *(BASELINE_DISPLAY_NAMES[b] for b in RUN_BASELINES)]
+        for m in [IMAGE_IMAGE, *(BASELINE_DISPLAY_NAMES[b] for b in RUN_BASELINES)]
     ]
     + [
         f"{e}|{BASELINE_DISPLAY_NAMES[b]}|{m}|no {BASELINE_DISPLAY_NAMES[b]} weights offline (baselines.weights.{b}: "
