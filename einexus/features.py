@@ -8,9 +8,9 @@ event window or a blank count image simply yields no features.
 Three ways to get them, matching the three sides of the paper's comparisons:
 
 * ``image_features``: an image extractor E_I on a uint8 frame (``frame / 255`` as ``[1, 1, H, W]``);
-* ``student_event_features``: the distilled event extractor E_E on the event tensor of the window
-  ``[t0, t1]`` (the representation's bins span exactly that window), detection restricted to the
-  3x3-dilated event mask;
+* ``student_event_features``: the distilled event extractor E_E on its ``EventInput`` of a window (the
+  representation's bins span exactly that window), detection restricted to the 3x3-dilated event mask, as
+  in distillation (``einexus.event_input``);
 * ``teacher_event_features``: the image extractor on the event-count image of the window, same mask.
 
 Geometry (``einexus.geometry``, ``K``) puts pixel centres at integer coordinates; ``Features.pixels``
@@ -27,7 +27,8 @@ import torch
 from torch import Tensor, nn
 
 from einexus.data.sequence import EventWindow
-from einexus.events import event_count_image, event_mask, represent
+from einexus.event_input import EventInput
+from einexus.events import event_count_image, event_mask
 from einexus.models.keypoints import detect, sample_descriptors
 from einexus.models.matchers import dual_softmax_mnn, mutual_nearest_neighbours
 from einexus.models.scores import detection_scores
@@ -44,6 +45,7 @@ __all__ = [
     "image_features",
     "image_tensor",
     "student_event_features",
+    "student_input",
     "teacher_event_features",
 ]
 
@@ -213,82 +215,66 @@ def image_features(model: nn.Module, frame: np.ndarray, cfg: DetectionConfig) ->
     return extract_features(out, int(model.stride), cfg.k, cfg.border, cfg.nms_radius)
 
 
-def window_mask(events: EventWindow, height: int, width: int, cfg: DetectionConfig) -> np.ndarray:
-    """The window's event mask as detection restricts keypoints to it (``cfg.event_mask_quirk``)."""
-    return event_mask(events.x, events.y, height, width, authors_quirk=cfg.event_mask_quirk)
-
-
 def masked_features(
-    model: nn.Module, out: dict[str, Tensor], events: EventWindow, cfg: DetectionConfig
+    model: nn.Module, out: dict[str, Tensor], mask: np.ndarray, cfg: DetectionConfig
 ) -> Features:
-    """Features of an event-based model's outputs ``out`` on ``events``, scores x the window's event mask."""
-    height, width = out["scores"].shape[-2:]
-    mask = window_mask(events, height, width, cfg)
+    """Features of an event-based model's outputs ``out``, detection restricted to the event ``mask``."""
     return extract_features(out, int(model.stride), cfg.k, cfg.border, cfg.nms_radius, mask=mask)
+
+
+def student_input(info: StudentInfo, dt_ms: int, cfg: DetectionConfig) -> EventInput:
+    """How the student of ``info`` reads a window of ``dt_ms``: its representation and bins, and the
+    evaluation's event mask (``cfg.event_mask_quirk``, the key distillation reads too)."""
+    return EventInput(info.representation, info.num_bins, dt_ms, cfg.event_mask_quirk)
+
+
+def event_tensor(
+    event_input: EventInput, events: EventWindow, window: tuple[float, float], height: int, width: int
+) -> Tensor:
+    """The ``[1, C, H, W]`` float32 student input: ``event_input``'s tensor of ``events`` over ``window``."""
+    tensor = event_input.tensor(events, window, height, width)
+    return torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None]
 
 
 def student_event_outputs(
     model: nn.Module,
+    event_input: EventInput,
     events: EventWindow,
-    representation: str,
-    num_bins: int,
-    t_range: tuple[float, float],
+    window: tuple[float, float],
     height: int,
     width: int,
 ) -> dict[str, Tensor]:
-    """The event extractor's outputs on the ``representation`` of a non-empty window ``t_range``."""
-    return model_outputs(model, event_tensor(events, representation, num_bins, t_range, height, width))
-
-
-def event_tensor(
-    events: EventWindow,
-    representation: str,
-    num_bins: int,
-    t_range: tuple[float, float],
-    height: int,
-    width: int,
-) -> Tensor:
-    """The ``[1, C, H, W]`` float32 student input: the ``representation`` of the window ``t_range``."""
-    tensor = represent(
-        representation, events.x, events.y, events.t, events.p, num_bins, height, width, t_range=t_range
-    )
-    return torch.from_numpy(np.ascontiguousarray(tensor, dtype=np.float32))[None]
+    """The event extractor's outputs on ``event_input``'s tensor of a non-empty window."""
+    return model_outputs(model, event_tensor(event_input, events, window, height, width))
 
 
 def student_event_features(
     model: nn.Module,
+    event_input: EventInput,
     events: EventWindow,
-    representation: str,
-    num_bins: int,
-    t_range: tuple[float, float],
+    window: tuple[float, float],
     height: int,
     width: int,
     cfg: DetectionConfig,
 ) -> Features:
-    """The event extractor on the ``representation`` of the window ``t_range``, scores x event mask.
+    """The event extractor on ``event_input``'s tensor of ``events`` over ``window``, scores x event mask.
 
     An empty window gives no keypoints without running the model.
     """
     if len(events) == 0:
         return Features.empty(int(model.descriptor_dim))
-    out = student_event_outputs(model, events, representation, num_bins, t_range, height, width)
-    return masked_features(model, out, events, cfg)
+    out = student_event_outputs(model, event_input, events, window, height, width)
+    return masked_features(model, out, event_input.mask(events, height, width), cfg)
 
 
 def student_window_features(
-    model: nn.Module, info: StudentInfo, seq: Sequence, t_end: float, dt_s: float, cfg: DetectionConfig
+    model: nn.Module, event_input: EventInput, seq: Sequence, t_end: float, cfg: DetectionConfig
 ) -> tuple[Features, int]:
-    """The student's features on the events of ``[t_end - dt_s, t_end)`` of ``seq``, and their number.
-
-    The window is read as LFD training reads it (``train.lfd.EventInput``): half-open, the
-    representation's bins spanning ``(t_end - dt_s, t_end)``.
-    """
-    t1 = float(t_end)
-    t0 = t1 - dt_s
-    events = seq.events_between(t0, t1)
-    f = student_event_features(
-        model, events, info.representation, info.num_bins, (t0, t1), seq.height, seq.width, cfg
-    )
+    """The student's features on ``seq``'s window before ``t_end``, read as in distillation
+    (``EventInput``), and the window's number of events."""
+    window = event_input.window(t_end)
+    events = seq.events_between(*window)
+    f = student_event_features(model, event_input, events, window, seq.height, seq.width, cfg)
     return f, len(events)
 
 
@@ -299,4 +285,5 @@ def teacher_event_features(
     if len(events) == 0:
         return Features.empty(int(model.descriptor_dim))
     count = event_count_image(events.x, events.y, events.p, height, width)
-    return masked_features(model, model_outputs(model, torch.from_numpy(count)[None, None]), events, cfg)
+    mask = event_mask(events.x, events.y, height, width, authors_quirk=cfg.event_mask_quirk)
+    return masked_features(model, model_outputs(model, torch.from_numpy(count)[None, None]), mask, cfg)

@@ -13,6 +13,7 @@ import torch.nn.functional as F
 from einexus.data.sequence import EventWindow
 from einexus.evaluate.similarity import METRIC_COLUMNS, evaluate_frame, mutual_pairs
 from einexus.evaluate.summary import SUMMARY_COLUMNS, summarize, summary_metrics
+from einexus.event_input import EventInput
 from einexus.features import (
     DetectionConfig,
     Features,
@@ -145,7 +146,7 @@ class Exploding(torch.nn.Module):
 def test_event_features_of_an_empty_window_do_not_run_the_model():
     empty = EventWindow(np.zeros(0, np.float32), np.zeros(0, np.float32), np.zeros(0), np.zeros(0, np.int8))
     cfg = DetectionConfig()
-    f = student_event_features(Exploding(), empty, "voxel", 5, (0.0, 0.1), H, W, cfg)
+    f = student_event_features(Exploding(), EventInput("voxel", 5, 100), empty, (0.0, 0.1), H, W, cfg)
     assert len(f) == 0 and f.descriptors.shape == (0, 12)
     assert len(teacher_event_features(Exploding(), empty, H, W, cfg)) == 0
 

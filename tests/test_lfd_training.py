@@ -11,11 +11,12 @@ from tiny_sequences import tiny_lfd_section, write_tiny_sequence
 
 from einexus import tracking
 from einexus.errors import EinexusError
+from einexus.event_input import EventInput
 from einexus.models.event_extractor import NO_DILATION, EventExtractor
 from einexus.models.registry import load_image_extractor, new_image_extractor, save_image_extractor
 from einexus.models.student_io import load_student
 from einexus.steps.lfd import lfd_step, teacher_cache_step
-from einexus.train.lfd import EventInput, TrainParams, train_student, view_inputs
+from einexus.train.lfd import TrainParams, train_student, view_inputs
 from einexus.train.lfd_data import read_teacher_cache
 from einexus.train.views import warp_image, warp_mask
 

@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError
-from einexus.features import DetectionConfig, Features, image_features, student_window_features
+from einexus.features import DetectionConfig, Features, image_features, student_input, student_window_features
 from einexus.io import atomic_h5
 from einexus.models.student_io import StudentInfo
 
@@ -90,19 +90,21 @@ def write_event_features(
     info: StudentInfo,
     sequences: dict[str, Sequence],
     frames: list[tuple[str, int]],
-    dt_s: float,
+    dt_ms: int,
     detection: DetectionConfig,
 ) -> int:
-    """E_E's features on the events of ``[t - dt_s, t)`` before each distinct frame's time ``t``.
+    """E_E's features on the events of ``[t - dt_ms, t)`` before each distinct frame's time ``t``.
 
     Keyed like the image side, by the frame whose time ends the window; ``weights_source`` is the
     student's own label.
     """
 
+    event_input = student_input(info, dt_ms, detection)
+
     def features_of(s: str, i: int) -> Features:
         seq = sequences[s]
         with torch.inference_mode():
-            return student_window_features(student, info, seq, seq.image_t[i], dt_s, detection)[0]
+            return student_window_features(student, event_input, seq, seq.image_t[i], detection)[0]
 
     return _write_store(path, frames, features_of, detection, info.student_source, "event features")
 

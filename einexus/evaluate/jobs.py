@@ -38,10 +38,12 @@ from einexus.data.sequence import Sequence, open_sequences
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate import pose, similarity
 from einexus.evaluate.image_store import ImageFeatureStore
+from einexus.event_input import event_window
 from einexus.features import (
     DetectionConfig,
     Features,
     MatcherConfig,
+    student_input,
     student_window_features,
     teacher_event_features,
 )
@@ -228,16 +230,14 @@ class Evaluator:
     def event_side(self, seq: Sequence, t_end: float) -> tuple[Features, int]:
         """Features of the events in ``[t_end - infer_dt, t_end)`` and their number.
 
-        The window is read exactly as LFD training reads it (``train.lfd.EventInput``): half-open, the
-        representation's bins spanning ``(t_end - infer_dt, t_end)``.
+        The student reads the window exactly as LFD training reads it (``einexus.event_input``).
         """
         assert self.infer_dt_ms is not None
-        dt_s = self.infer_dt_ms / 1000.0
         if self.method == OURS:
             assert self.student is not None and self.info is not None
-            return student_window_features(self.student, self.info, seq, t_end, dt_s, self.detection)
-        t1 = float(t_end)
-        events = seq.events_between(t1 - dt_s, t1)
+            event_input = student_input(self.info, self.infer_dt_ms, self.detection)
+            return student_window_features(self.student, event_input, seq, t_end, self.detection)
+        events = seq.events_between(*event_window(t_end, self.infer_dt_ms))
         return teacher_event_features(self.teacher, events, seq.height, seq.width, self.detection), len(
             events
         )

@@ -47,7 +47,7 @@ from einexus.features import (
     extract_features,
     image_features,
     model_outputs,
-    window_mask,
+    student_input,
 )
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.reconstruction import Reconstructor, load_reconstructor
@@ -99,14 +99,14 @@ def pair_latency(
     """The three stages' times of one pair (``module docstring``), in ms, each ``timing.repeats`` long."""
     info = models.info
     assert models.student is not None and info is not None
-    t_range = (event_t - info.dt_ms / 1000.0, event_t)
+    event_input = student_input(info, info.dt_ms, detection)
+    window = event_input.window(event_t)
     frame = seq.image(image_index)
     h, w = seq.height, seq.width
 
     def data() -> tuple[torch.Tensor, np.ndarray]:
-        ev = seq.events_between(*t_range)
-        tensor = event_tensor(ev, info.representation, info.num_bins, t_range, h, w)
-        return tensor, window_mask(ev, h, w, detection)
+        ev = seq.events_between(*window)
+        return event_tensor(event_input, ev, window, h, w), event_input.mask(ev, h, w)
 
     data_ms, (batch, mask) = timing.measure(data)
 

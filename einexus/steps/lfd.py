@@ -9,6 +9,7 @@ from typing import Annotated
 import torch
 
 from einexus.errors import EinexusError
+from einexus.event_input import EventInput
 from einexus.models.checkpoints import ImageExtractor
 from einexus.models.event_extractor import DETECTOR_CHANNELS, NO_DILATION, STAGE_CHANNELS, EventExtractor
 from einexus.models.registry import load_image_extractor
@@ -17,7 +18,7 @@ from einexus.models.student_io import Student, StudentInfo, save_student
 from einexus.options import Opt
 from einexus.provenance import provenance
 from einexus.tracking import job_run
-from einexus.train.lfd import Curve, EventInput, TrainParams, distil
+from einexus.train.lfd import Curve, TrainParams, distil
 from einexus.train.lfd_data import CacheParams, build_teacher_cache, read_teacher_cache
 from einexus.train.losses import ABLATIONS
 from einexus.train.precision import precision_for

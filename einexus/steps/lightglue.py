@@ -96,7 +96,7 @@ def lightglue_events_step(
     """The student's features on the event window before each selected pair's first frame."""
     student, info = load_student(student_file)
     detection = DetectionConfig.from_params(params["evaluation"])
-    dt_s = float(params["benchmark"]["mvsec"]["event_dt_s"])
+    dt_ms = round(float(params["benchmark"]["mvsec"]["event_dt_s"]) * 1000)
     run_params = {
         "extractor": info.extractor,
         "weights_source": info.teacher_source,
@@ -111,7 +111,7 @@ def lightglue_events_step(
         with job_run(
             "matcher", f"train_events/{info.extractor}/{Path(student_file).stem}", run_params, tags, run_id
         ) as run:
-            count = write_event_features(out, student, info, seqs, frames, dt_s, detection)
+            count = write_event_features(out, student, info, seqs, frames, dt_ms, detection)
             run.log_metrics({"num_windows": count})
 
 

@@ -31,6 +31,7 @@ from einexus.evaluate.jobs import (
     select_frames,
 )
 from einexus.evaluate.summary import summarize
+from einexus.event_input import EventInput
 from einexus.features import (
     DetectionConfig,
     Features,
@@ -39,6 +40,7 @@ from einexus.features import (
     image_outputs,
     masked_features,
     student_event_outputs,
+    student_input,
 )
 from einexus.io import write_csv
 from einexus.options import Opt
@@ -70,8 +72,8 @@ def sweep_settings(evaluation: dict) -> list[DetectionConfig]:
 class Sweep:
     """Features of one frame and one window at every setting, from one forward pass of each model."""
 
-    def __init__(self, models: JobModels, settings: list[DetectionConfig], dt_s: float):
-        self.models, self.settings, self.dt_s = models, settings, dt_s
+    def __init__(self, models: JobModels, settings: list[DetectionConfig], event_input: EventInput):
+        self.models, self.settings, self.event_input = models, settings, event_input
 
     def image(self, seq: Sequence, index: int) -> list[Features]:
         """E_I's features on frame ``index``, one per setting."""
@@ -81,15 +83,14 @@ class Sweep:
 
     def events(self, seq: Sequence, t_end: float) -> tuple[list[Features], EventWindow]:
         """The student's features on the window ending at ``t_end``, one per setting, and the window."""
-        student, info = self.models.student, self.models.info
-        t0, t1 = t_end - self.dt_s, t_end
-        events = seq.events_between(t0, t1)
+        student, event_input = self.models.student, self.event_input
+        window = event_input.window(t_end)
+        events = seq.events_between(*window)
         if len(events) == 0:
             return [Features.empty(int(student.descriptor_dim))] * len(self.settings), events
-        out = student_event_outputs(
-            student, events, info.representation, info.num_bins, (t0, t1), seq.height, seq.width
-        )
-        return [masked_features(student, out, events, c) for c in self.settings], events
+        out = student_event_outputs(student, event_input, events, window, seq.height, seq.width)
+        mask = event_input.mask(events, seq.height, seq.width)
+        return [masked_features(student, out, mask, c) for c in self.settings], events
 
 
 def _similarity_rows(
@@ -167,7 +168,8 @@ def figure_nms_topk_step(
             evaluation, "rpe", OURS, extractor_file, student_file, matcher_file, image_size_of(seqs)
         )
         mnn = MatcherConfig.from_params(evaluation)
-        sweep = Sweep(models, settings, infer_dt_ms / 1000.0)
+        event_input = student_input(models.info, infer_dt_ms, DetectionConfig.from_params(evaluation))
+        sweep = Sweep(models, settings, event_input)
         frames = select_frames(seqs, int(cfg["num_frames"]), infer_dt_ms / 1000.0)
         table = evenly(read_rpe_pairs(Path(pairs), seqs), int(cfg["num_pairs"]))
         run_params = {

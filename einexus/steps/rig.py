@@ -25,7 +25,7 @@ from einexus.errors import DataError, EinexusError
 from einexus.evaluate.jobs import OURS, JobModels, select_frames
 from einexus.evaluate.rig import evaluate_rig_pairs
 from einexus.evaluate.summary import summarize, summary_metrics
-from einexus.features import DetectionConfig, Features, image_features, student_window_features
+from einexus.features import DetectionConfig, Features, image_features, student_input, student_window_features
 from einexus.io import write_csv
 from einexus.names import BASELINE_DISPLAY_NAMES, BASELINES
 from einexus.options import Opt
@@ -189,12 +189,13 @@ def rig_rpe_step(
                 f"rig rpe: no frame of {', '.join(events)} has {infer_dt_ms} ms of events before it"
             )
         pairs = [(name, index, float(events[name].image_t[index])) for name, index in frames]
+        event_input = None if info is None else student_input(info, infer_dt_ms, detection)
 
         def event_side(name: str, index: int) -> tuple[Features, int | None]:
-            if info is None:
+            if event_input is None:
                 return image_features(teacher, recons[name].image(index), detection), None
             seq = events[name]
-            return student_window_features(models.student, info, seq, seq.image_t[index], dt_s, detection)
+            return student_window_features(models.student, event_input, seq, seq.image_t[index], detection)
 
         def rgb_side(name: str, index: int) -> Features:
             return image_features(teacher, rgbs[name].image(index), detection)

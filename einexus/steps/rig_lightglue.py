@@ -21,7 +21,7 @@ import torch
 from einexus.data.sequence import Sequence
 from einexus.errors import DataError, EinexusError
 from einexus.evaluate.jobs import JobModels, select_frames
-from einexus.features import DetectionConfig, image_features, student_window_features
+from einexus.features import DetectionConfig, image_features, student_input, student_window_features
 from einexus.options import Opt
 from einexus.steps.lightglue import OURS, Init, InitFrom, MatcherSpec, train_matcher
 from einexus.steps.rig import open_rig
@@ -57,6 +57,7 @@ def rig_lightglue_step(
     )
     detection = DetectionConfig.from_params(params["evaluation"])
     lg, seed, dt_s = params["lightglue"], params["seed"], info.dt_ms / 1000.0
+    event_input = student_input(info, info.dt_ms, detection)
     with contextlib.ExitStack() as stack:
         events, rgbs, geometry = open_rig(stack, list(event_sequences), list(rgb_sequences))
         wanted = int(lg["num_pairs"]) + int(lg["val_pairs"])
@@ -71,7 +72,7 @@ def rig_lightglue_step(
         for seq_name, i in frames:
             ev, rgb, g = events[seq_name], rgbs[seq_name], geometry[seq_name]
             with torch.inference_mode():
-                f0, _ = student_window_features(student, info, ev, ev.image_t[i], dt_s, detection)
+                f0, _ = student_window_features(student, event_input, ev, ev.image_t[i], detection)
                 f1 = image_features(teacher, rgb.image(i), detection)
             view0 = View(f0, frame_depth(ev, i), g.K_event)
             view1 = View(f1, frame_depth(rgb, i), g.K_rgb)

@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from einexus.data.sequence import Sequence
 from einexus.errors import EinexusError
-from einexus.events import event_mask, represent
+from einexus.event_input import EventInput
 from einexus.features import extract_features
 from einexus.metrics import descriptor_angle_deg, nearest_neighbour_pairs, repeatability
 from einexus.models.event_extractor import EventExtractor
@@ -34,25 +34,6 @@ from einexus.train.losses import lfd_loss
 from einexus.train.precision import autocast
 from einexus.train.score_prior import logit_statistics
 from einexus.train.views import warp_mask, warp_tensor
-
-
-@dataclass(frozen=True)
-class EventInput:
-    """How the student sees events: representation, channels and window length."""
-
-    representation: str
-    num_bins: int
-    dt_ms: int
-    mask_quirk: bool = False
-
-    def tensor_and_mask(self, seq: Sequence, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Full-frame ``(C, H, W)`` tensor and ``(H, W)`` event mask of the window ``[t - Δt, t)``."""
-        window = (t - self.dt_ms / 1000.0, t)
-        ev = seq.events_between(*window)
-        tensor = represent(
-            self.representation, ev.x, ev.y, ev.t, ev.p, self.num_bins, seq.height, seq.width, t_range=window
-        )
-        return tensor, event_mask(ev.x, ev.y, seq.height, seq.width, authors_quirk=self.mask_quirk)
 
 
 @dataclass(frozen=True)
