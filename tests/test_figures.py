@@ -132,7 +132,7 @@ def test_the_figure_pairs_command_records_its_run(tmp_path, monkeypatch, drawn):
     tracking.init_tracking(tmp_path / "artifacts", stages=("benchmark",))
     seq = write_tiny_sequence(tmp_path / "tiny.h5", "tiny", seed=0)
     pairs = write_tiny_pairs(tmp_path / "pairs.csv", [seq], [(4, 6), (5, 8)])
-    params = {"seed": 0, "benchmark": {"figure_pairs": 2, "mvsec": {"event_dt_s": 0.2}}}
+    params = {"seed": 0, "benchmark": {"figure_pairs": 2}, "lfd": {"dt_ms": 200}}
     out = tmp_path / "results" / "figure_benchmark_pairs.png"
     argv = ["figure-pairs", "--params", json.dumps(params), "--pairs", str(pairs), "--sequences", str(seq),
             "--out", str(out), "--run-id", f"{out}.run_id"]  # fmt: skip

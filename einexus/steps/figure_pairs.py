@@ -14,7 +14,8 @@ from einexus.tracking import job_run
 
 
 def figure_pairs_step(params: dict, pairs: Path, sequences: list[Path], out: Path, run_id: Path) -> None:
-    """``benchmark.figure_pairs`` pairs of ``pairs``, chosen with ``seed``, each with its ground truth."""
+    """``benchmark.figure_pairs`` pairs of ``pairs``, chosen with ``seed``, each with its ground truth and the
+    events of its window (``lfd.dt_ms``)."""
     seed = params["seed"]
     benchmark = params["benchmark"]
     tags = {"rule": "figure_benchmark_pairs", **provenance(params, seed)}
@@ -24,7 +25,7 @@ def figure_pairs_step(params: dict, pairs: Path, sequences: list[Path], out: Pat
             {p.stem: p for p in sequences},
             out,
             benchmark["figure_pairs"],
-            benchmark["mvsec"]["event_dt_s"],
+            params["lfd"]["dt_ms"] / 1000.0,
             seed,
         )
         run.log_artifact(out)

@@ -33,7 +33,7 @@ rule figure_benchmark_pairs:
         png="results/figure_benchmark_pairs.png",
         run_id="results/figure_benchmark_pairs.png.run_id",
     params:
-        cfg=lambda w: params_json("benchmark"),
+        cfg=lambda w: params_json_of("benchmark", "lfd.dt_ms"),
     log:
         "logs/benchmark/figure_benchmark_pairs.log",
     benchmark:
