@@ -40,7 +40,7 @@ ec:
   crop: {}                     # per-sequence crops, as mvsec.crop
   # EC's students and evaluations are the MVSEC steps on EC's sequences with these three settings changed
   # (einexus.config.ec_view); everything else (lfd, evaluation, baselines) is shared.
-  event_dt_s: 0.04             # the event window on EC, for distillation and inference (0.4 s on MVSEC)
+  dt_ms: 40                    # the event window on EC, for distillation and inference (lfd.dt_ms on MVSEC)
   k: 512                       # top-k keypoints on EC (evaluation.k on MVSEC)
   lfd_crop: null               # distillation crops on EC; null = lfd.crop (the paper: 160 on EC, 256 on MVSEC)
   extractors: [superpoint, silk]   # Table 3 (EC-RPE) and the supplement's EC MMA/HE have these two
@@ -136,7 +136,6 @@ benchmark:
     overlap_min: 0.4
     overlap_max: 0.8
     overlap_stride: 4          # pixel grid stride of the overlap score
-    event_dt_s: 0.4
     reliability:
       max_rotation_deg: 1.0
       max_translation_deg: 1.0
@@ -198,6 +197,9 @@ extractors:
 lfd:
   representation: voxel        # the main models: voxel | stack | time_surface
   num_bins: 16
+  # The MVSEC event window [t - dt_ms, t) before a frame at t, in every MVSEC step: the main students' (their
+  # training and RPE's inference window), the window a benchmark pair and a LightGlue training pair need
+  # before their frame, and the figures'. The sweeps are lfd.ablations.dt_ms and similarity.infer_dt_ms.
   dt_ms: 400
   losses: feats+score+desc     # score | desc | score+desc | feats+score+desc
   # Views: random crops with rotation and flips, cut once per extractor; the frozen teacher's outputs on

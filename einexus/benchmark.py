@@ -46,9 +46,10 @@ class PairParams:
     pairs: str = "generated"  # or "authors": the authors' published indices (einexus.authors_pairs)
 
     @classmethod
-    def from_config(cls, cfg: dict) -> PairParams:
+    def from_config(cls, cfg: dict, event_dt_s: float) -> PairParams:
+        """``benchmark.mvsec`` and the MVSEC event window (``lfd.dt_ms``, in seconds)."""
         cfg = dict(cfg)
-        return cls(reliability=Reliability(**cfg.pop("reliability")), **cfg)
+        return cls(reliability=Reliability(**cfg.pop("reliability")), event_dt_s=event_dt_s, **cfg)
 
 
 class SequenceViews:

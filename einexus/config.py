@@ -141,9 +141,6 @@ def resolve(
     validate(merged, schema, source)
     if merged["benchmark"]["mvsec"]["overlap_min"] >= merged["benchmark"]["mvsec"]["overlap_max"]:
         raise ConfigError("benchmark.mvsec.overlap_min", "must be below overlap_max", source)
-    dt_ms = merged["ec"]["event_dt_s"] * 1000
-    if abs(dt_ms - round(dt_ms)) > 1e-6:
-        raise ConfigError("ec.event_dt_s", f"is {dt_ms} ms; EC's students are named by whole ms", source)
     offset_min, offset_max = merged["benchmark"]["ec"]["offset"]
     if offset_min >= offset_max:
         raise ConfigError("benchmark.ec.offset", f"is [{offset_min}, {offset_max}), an empty range", source)
@@ -154,12 +151,12 @@ def ec_view(config: dict[str, Any]) -> dict[str, Any]:
     """The resolved configuration as EC's jobs read it.
 
     Why: EC's students and evaluations are the MVSEC steps run on EC's sequences. The paper changes only
-    the event window (``ec.event_dt_s``, 40 ms, for distillation and inference) and the top-k
+    the event window (``ec.dt_ms``, 40, for distillation and inference) and the top-k
     (``ec.k``, 512); DAVIS240C frames (240x180) also need smaller distillation crops where the preset's do not
     fit (``ec.lfd_crop``, null = ``lfd.crop``). Everything else is shared, so a change to it reruns both.
     """
     ec = config["ec"]
-    dt_ms = round(ec["event_dt_s"] * 1000)
+    dt_ms = ec["dt_ms"]
     lfd = {"dt_ms": dt_ms, "ablations": {"dt_ms": [dt_ms]}}
     if ec["lfd_crop"] is not None:
         lfd["crop"] = ec["lfd_crop"]

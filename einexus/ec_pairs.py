@@ -35,7 +35,7 @@ class ECPairParams:
 
     @classmethod
     def from_config(cls, cfg: dict, event_dt_s: float) -> ECPairParams:
-        """``benchmark.ec`` (its ``offset`` is ``[min, max)``) and the EC event window ``ec.event_dt_s``."""
+        """``benchmark.ec`` (its ``offset`` is ``[min, max)``) and EC's window ``ec.dt_ms`` in seconds."""
         cfg = dict(cfg)
         offset_min, offset_max = cfg.pop("offset")
         return cls(offset_min=offset_min, offset_max=offset_max, event_dt_s=event_dt_s, **cfg)

@@ -223,7 +223,7 @@ def _set(config: dict, key: str, value) -> dict:
         ("mvsec.source", "foo", "mvsec.source"),
         ("synthetic.simulator.colour", 1, "synthetic.simulator.colour"),
         ("benchmark.mvsec.overlap_min", 0.8, "benchmark.mvsec.overlap_min"),
-        ("ec.event_dt_s", 0.0405, "ec.event_dt_s"),
+        ("ec.dt_ms", 40.5, "ec.dt_ms"),
         ("ec.extractors", ["sift"], "ec.extractors.0"),
         ("ec.lfd_crop", {"pooled": 64}, "ec.lfd_crop.full_resolution"),
     ],

@@ -34,7 +34,8 @@ K = np.array([[50.0, 0.0, 31.5], [0.0, 50.0, 23.5], [0.0, 0.0, 1.0]])
 N = 40
 T0 = 1.5e9
 EVENTS_FROM = 0.21  # s after the first frame
-EVENT_DT = 0.1  # a view needs events from image_t - 0.1: frames k / 30 >= 0.31, i.e. k >= 10
+EVENT_DT_MS = 100  # lfd.dt_ms: a view needs events from image_t - 0.1 s: frames k / 30 >= 0.31, i.e. k >= 10
+EVENT_DT = EVENT_DT_MS / 1000.0
 FIRST_EVENT_VIEW = 10
 
 
@@ -288,14 +289,14 @@ def test_the_mvsec_benchmark_step_refuses_to_write_zero_pairs(views, tmp_path, m
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     tracking.init_tracking(tmp_path / "artifacts", stages=("benchmark",))
     base = yaml.safe_load((ROOT / "config.yaml").read_text())["benchmark"]["mvsec"]
-    mvsec = {**base, "overlap_min": 0.98, "overlap_max": 0.99, "event_dt_s": EVENT_DT}
+    mvsec = {**base, "overlap_min": 0.98, "overlap_max": 0.99}
     out = tmp_path / "mvsec_rpe.csv"
     path = views.seq.path
     why = r"0 test pairs drawn from translate \(\d+ candidates, 0 in the overlap range"
+    params = {"seed": 0, "benchmark": {"mvsec": mvsec}, "lfd": {"dt_ms": EVENT_DT_MS}}
     try:
         with pytest.raises(EinexusError, match=why):
-            mvsec_benchmark_step({"seed": 0, "benchmark": {"mvsec": mvsec}}, [path], [path], out,
-                                 tmp_path / "train.csv", tmp_path / "run_id")  # fmt: skip
+            mvsec_benchmark_step(params, [path], [path], out, tmp_path / "train.csv", tmp_path / "run_id")
     finally:
         mlflow.set_tracking_uri(previous)
     assert not out.exists()

@@ -133,7 +133,7 @@ def test_the_ec_benchmark_step_writes_no_pairs_file_when_none_can_be_drawn(seqs,
     params = {
         "seed": 0,
         "benchmark": {"ec": {"num_pairs": 20, "offset": [10, 60], "edge_frames": 40}},
-        "ec": {"event_dt_s": 0.04},
+        "ec": {"dt_ms": 40},
     }
     out, run_id = tmp_path / "ec_rpe.csv", tmp_path / "ec_rpe.csv.run_id"
     with pytest.raises(EinexusError, match="0 EC-RPE pairs drawn.*boxes_rotation 6, shapes_6dof 6$"):

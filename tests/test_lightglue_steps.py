@@ -31,7 +31,7 @@ def params() -> dict:
     return {
         "seed": 0,
         "einexus_version": "test",
-        "benchmark": {"mvsec": {"event_dt_s": 0.1}},
+        "lfd": {"dt_ms": 100},
         "lightglue": {
             "k": 16,
             "num_pairs": 6,
@@ -139,7 +139,7 @@ def test_scratch_then_finetune_and_rpe_with_the_trained_matcher(setup):
     assert summary["matcher_source"].startswith("trained:einexus LightGlue, 2 steps")
     assert "; init LG (f.s.) Image-Image" in summary["matcher_source"]
     figure = root / "figure_matches.png"
-    p = params() | {"benchmark": {"mvsec": {"event_dt_s": 0.1}, "figure_pairs": 2}}
+    p = params() | {"benchmark": {"figure_pairs": 2}}
     figure_matches_step(
         p,
         "Ours",

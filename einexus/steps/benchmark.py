@@ -42,7 +42,7 @@ def mvsec_benchmark_step(
 ) -> None:
     """The MVSEC-RPE pairs (seeded and generated, or the authors' from ``raw_gt``) and the training pairs,
     with their statistics logged."""
-    pair_params = PairParams.from_config(params["benchmark"]["mvsec"])
+    pair_params = PairParams.from_config(params["benchmark"]["mvsec"], params["lfd"]["dt_ms"] / 1000.0)
     seed = params["seed"]
     prov = provenance(params, seed)
     with (
@@ -84,7 +84,7 @@ def mvsec_benchmark_step(
 
 def ec_benchmark_step(params: dict, test: list[Path], out: Path, run_id: Path) -> None:
     """The seeded EC-RPE pairs, and their statistics logged."""
-    pair_params = ECPairParams.from_config(params["benchmark"]["ec"], params["ec"]["event_dt_s"])
+    pair_params = ECPairParams.from_config(params["benchmark"]["ec"], params["ec"]["dt_ms"] / 1000.0)
     seed = params["seed"]
     prov = provenance(params, seed)
     with (

@@ -96,7 +96,7 @@ def lightglue_events_step(
     """The student's features on the event window before each selected pair's first frame."""
     student, info = load_student(student_file)
     detection = DetectionConfig.from_params(params["evaluation"])
-    dt_ms = round(float(params["benchmark"]["mvsec"]["event_dt_s"]) * 1000)
+    dt_ms = int(params["lfd"]["dt_ms"])
     run_params = {
         "extractor": info.extractor,
         "weights_source": info.teacher_source,

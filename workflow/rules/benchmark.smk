@@ -14,7 +14,7 @@ rule mvsec_benchmark:
         train_pairs="data/benchmarks/mvsec_train_pairs.csv",
         run_id=f"{MVSEC_PAIRS}.run_id",
     params:
-        cfg=lambda w: params_json_of("benchmark.mvsec"),
+        cfg=lambda w: params_json_of("benchmark.mvsec", "lfd.dt_ms"),
     log:
         "logs/benchmark/mvsec_benchmark.log",
     benchmark:

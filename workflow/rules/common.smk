@@ -179,8 +179,8 @@ LFD = CFG["lfd"]
 ABLATION = LFD["ablations"]
 MAIN_STUDENT = student_id(LFD["representation"], LFD["dt_ms"], LFD["losses"])
 EC_STUDENT = student_id(LFD["representation"], EC_DT_MS, LFD["losses"])  # the same student at EC's window
-# RPE reads events over the benchmark's window; similarity runs at every configured inference window.
-RPE_DT_MS = round(CFG["benchmark"]["mvsec"]["event_dt_s"] * 1000)
+# RPE reads events over the students' window (lfd.dt_ms); similarity runs at every configured inference window.
+RPE_DT_MS = LFD["dt_ms"]
 SIM_DT_MS = CFG["evaluation"]["similarity"]["infer_dt_ms"]
 
 

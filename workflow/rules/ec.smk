@@ -62,7 +62,7 @@ rule ec_benchmark:
         pairs=EC_PAIRS,
         run_id=f"{EC_PAIRS}.run_id",
     params:
-        cfg=lambda w: params_json_of("ec.event_dt_s", "benchmark.ec"),
+        cfg=lambda w: params_json_of("ec.dt_ms", "benchmark.ec"),
     log:
         "logs/benchmark/ec_benchmark.log",
     benchmark:

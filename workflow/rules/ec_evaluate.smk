@@ -1,6 +1,6 @@
 # EC-RPE (the paper's Table 3) and MMA, MR and HE on EC (the supplement): the MVSEC rules reused with
 # `use rule`, on EC's sequences and with EC's view of the config (einexus.config.ec_view: the event window
-# ec.event_dt_s, top-ec.k). The baselines reconstruct with the networks that the MVSEC rules train or fetch.
+# ec.dt_ms, top-ec.k). The baselines reconstruct with the networks that the MVSEC rules train or fetch.
 
 
 use rule lfd_teacher_cache as ec_lfd_teacher_cache with:

@@ -34,7 +34,7 @@ rule lightglue_events:
         store="data/lightglue/mvsec/{extractor}/train_events_{student}.h5",
         run_id="data/lightglue/mvsec/{extractor}/train_events_{student}.h5.run_id",
     params:
-        cfg=lambda w: params_json_of(*LIGHTGLUE_PAIRS, "evaluation", "benchmark.mvsec.event_dt_s"),
+        cfg=lambda w: params_json_of(*LIGHTGLUE_PAIRS, "evaluation", "lfd.dt_ms"),
     log:
         "logs/lightglue/events_{extractor}_{student}.log",
     benchmark:

@@ -137,7 +137,7 @@ properties:
   ec:
     type: object
     additionalProperties: false
-    required: [source, raw_dir, url, checksums, train, test, crop, event_dt_s, k, extractors, lfd_crop, synthetic]
+    required: [source, raw_dir, url, checksums, train, test, crop, dt_ms, k, extractors, lfd_crop, synthetic]
     properties:
       source: {type: string, enum: [synthetic, real]}
       raw_dir: {type: string}
@@ -148,7 +148,7 @@ properties:
       crop:
         type: object
         additionalProperties: {$ref: "#/definitions/crop"}
-      event_dt_s: {type: number, exclusiveMinimum: 0, maximum: 10}
+      dt_ms: {$ref: "#/definitions/dt_ms"}
       k: {type: integer, minimum: 1}
       extractors:
         type: array
@@ -265,7 +265,7 @@ properties:
         type: object
         additionalProperties: false
         required: [pairs, num_pairs, max_offset, candidate_stride, overlap_min, overlap_max, overlap_stride,
-                   event_dt_s, reliability, train_pairs, train_overlap_min]
+                   reliability, train_pairs, train_overlap_min]
         properties:
           pairs: {type: string, enum: [generated, authors]}
           num_pairs: {type: integer, minimum: 1}
@@ -274,7 +274,6 @@ properties:
           overlap_min: {type: number, minimum: 0, maximum: 1}
           overlap_max: {type: number, minimum: 0, maximum: 1}
           overlap_stride: {type: integer, minimum: 1, maximum: 32}
-          event_dt_s: {type: number, exclusiveMinimum: 0, maximum: 10}
           reliability:
             type: object
             additionalProperties: false
