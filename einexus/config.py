@@ -6,9 +6,9 @@ where the preset sets ``evaluation.k``. Snakemake hands nested command-line valu
 (``'3'``), so they are typed by YAML before validation, as they would be in ``config.yaml``.
 
 Validation uses jsonschema, the validator behind Snakemake's ``validate()``, so that a bad value is reported
-as one line naming its key instead of a schema dump. The schema names no extractor, baseline or
+as one line naming its key instead of a schema dump. The schema lists no extractor, baseline or
 representation itself: it writes ``names.EXTRACTORS`` where those names go, and ``load_schema`` puts the
-names of ``einexus.names`` there, so that adding one is an edit of ``names.py`` alone.
+names of ``einexus.names`` there, so that a new one needs no edit of the schema.
 """
 
 from __future__ import annotations
