@@ -12,21 +12,18 @@ from typing import Annotated
 
 import numpy as np
 
-from einexus.evaluate.jobs import METHOD_SLUGS, open_rpe
+from einexus.evaluate.jobs import open_rpe
 from einexus.gt_matches import ground_truth_matches
-from einexus.names import EXTRACTOR_DISPLAY_NAMES
+from einexus.names import EXTRACTOR_DISPLAY_NAMES, METHOD_SLUGS
 from einexus.options import Opt
 from einexus.pairs_file import pair_pose
 from einexus.report.figure_matches import MatchPanel, match_labels, plot_matches
 from einexus.report.figure_pairs import event_image
 
-# the methods drawn, as the command line names them (their file-name slugs)
-METHODS = {slug: METHOD_SLUGS[slug] for slug in ("image-image", "teacher-events", "ours")}
-
 
 def figure_matches_step(
     params: dict,
-    method: Annotated[str, Opt(choices=METHODS)],
+    method: Annotated[str, Opt(choices=METHOD_SLUGS)],
     extractor_file: Path,
     image_features_file: Annotated[Path, Opt(flag="--image-features")],
     student_file: Annotated[Path | None, Opt(flag="--student")],
