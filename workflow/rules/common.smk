@@ -123,7 +123,7 @@ def teacher_cache_params_json(view=CFG):
 # views come in as the teacher cache), the curve and the evaluation; not the ablations, nor the cache's keys.
 LFD_CURVE_PARAMS = [
     *(f"lfd.{k}" for k in ("representation", "num_bins", "dt_ms", "losses", "epochs", "batch", "lr")),
-    *(f"lfd.{k}" for k in ("weight_decay", "checkpoint_every", "student", "curve")),
+    *(f"lfd.{k}" for k in ("weight_decay", "checkpoint_every", "precision", "student", "curve")),
     "evaluation",
 ]
 LFD_CURVE_INITS = ["random", "teacher"]
