@@ -223,8 +223,13 @@ lfd:
   weight_decay: 1.0e-2
   checkpoint_every: 100
   # The training steps' arithmetic: float32, or bfloat16 autocast (weights, optimizer and validation stay
-  # float32; einexus/train/precision.py).
-  precision: float32
+  # float32; einexus/train/precision.py). One value, or one per extractor (not listed: float32). bfloat16
+  # is 1.6-2.1x faster per step here (benchmarks/bench_lfd_precision.py). Chosen per extractor on the
+  # validation frames and 60 validation pairs of the training sequences, float32 -> bfloat16, Rep@1 / VDA@1
+  # / MNN AUC@20 (paired bootstrap of the AUC difference): DISK 0.175 / 55.7 / 11.3 -> 0.177 / 55.6 / 9.0
+  # (-2.3 [-7.5, +2.4]); SiLK 0.209 / 40.6 / 1.6 -> 0.208 / 40.7 / 1.2 (-0.3 [-1.9, +1.0]): within noise.
+  # SuperPoint 0.208 / 34.3 / 3.9 -> 0.192 / 35.2 / 3.0: both similarity metrics worse, so it keeps float32.
+  precision: {silk: bfloat16, disk: bfloat16}
   student:
     # random: the authors' VGG student from scratch (the widths below); teacher: a copy of the teacher
     # (SuperPoint's VGG, SiLK's VGG, DISK's U-Net) whose input conv reads the bins (models/student_init.py).
@@ -443,6 +448,7 @@ presets:
       epochs: 50
       checkpoint_every: 500
       curve: {every: 12500, num_pairs: 600}   # step 0 and every 12500 of the 125000 steps
+      precision: float32   # the authors' arithmetic
       student:
         init: random   # the authors' students, from scratch
         full_resolution: {stage_channels: [64, 64, 128], detector_channels: 256}

@@ -46,3 +46,6 @@ METHOD_SLUGS = {"image-image": IMAGE_IMAGE, "teacher-events": TEACHER_ON_EVENTS,
 
 # The event representations a student reads (einexus.events.REPRESENTATIONS), in the paper's order (Table 4)
 REPRESENTATION_NAMES = ("voxel", "stack", "time_surface")
+
+# The distillation's training precisions (einexus.train.precision): float32, or bfloat16 autocast
+PRECISIONS = ("float32", "bfloat16")

@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from einexus.errors import EinexusError
+from einexus.names import EXTRACTORS
 from einexus.train.precision import PRECISIONS, autocast, precision_for
 
 
@@ -31,9 +32,12 @@ def test_one_precision_for_all_or_one_per_extractor() -> None:
         precision_for({"disk": "half"}, "disk")
 
 
-def test_the_schema_offers_the_same_precisions() -> None:
-    import yaml
+def test_the_schema_takes_one_precision_or_one_per_extractor() -> None:
     from conftest import ROOT
 
-    schema = yaml.safe_load((ROOT / "workflow/schemas/config.schema.yaml").read_text())
-    assert tuple(schema["properties"]["lfd"]["properties"]["precision"]["enum"]) == PRECISIONS
+    from einexus.config import load_schema
+
+    schema = load_schema(ROOT / "workflow/schemas/config.schema.yaml")
+    assert tuple(schema["definitions"]["precision"]["enum"]) == PRECISIONS
+    per_extractor = schema["properties"]["lfd"]["properties"]["precision"]["oneOf"][1]["properties"]
+    assert tuple(per_extractor) == EXTRACTORS

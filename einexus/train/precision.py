@@ -13,8 +13,7 @@ from collections.abc import Mapping
 import torch
 
 from einexus.errors import EinexusError
-
-PRECISIONS = ("float32", "bfloat16")
+from einexus.names import PRECISIONS
 
 
 def precision_for(setting: str | Mapping[str, str], extractor: str) -> str:

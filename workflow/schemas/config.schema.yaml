@@ -63,6 +63,7 @@ definitions:
     maxItems: 4
     items: {type: array, minItems: 2, maxItems: 2, items: {type: integer, minimum: 1}}
   student_init: {type: string, enum: [random, teacher]}  # models.student_init.STUDENT_INITS
+  precision: {type: string, enum: [names.PRECISIONS]}
   sequence_list:
     type: array
     minItems: 1
@@ -368,7 +369,13 @@ properties:
       lr: {type: number, exclusiveMinimum: 0}
       weight_decay: {type: number, minimum: 0}
       checkpoint_every: {type: integer, minimum: 1}
-      precision: {type: string, enum: [float32, bfloat16]}  # einexus.train.precision.PRECISIONS
+      precision:  # float32 | bfloat16 for every extractor, or per extractor (extractors not listed: float32)
+        oneOf:
+          - {$ref: "#/definitions/precision"}
+          - type: object
+            additionalProperties: false
+            properties:
+              names.EXTRACTORS: {$ref: "#/definitions/precision"}
       frame_teacher:  # extractor -> crops cut from each whole-frame teacher pass; others: the teacher sees crops
         type: object
         additionalProperties: false
