@@ -54,7 +54,7 @@ from einexus.names import (
     REPRESENTATION_NAMES,
     TEACHER_ON_EVENTS,
 )
-from einexus.report.reference import load_reference
+from einexus.report.reference import PAPER_ABLATION_EXTRACTOR, load_reference
 from einexus.report.summaries import Summary
 from einexus.report.tables import (
     BASELINE_ORDER,
@@ -504,7 +504,7 @@ def _ours_similarity(evaluations: Sequence[Evaluation]) -> list[Evaluation]:
 
 def _paper_table(refs: dict[str, pd.DataFrame | None], name: str, s: Summary) -> pd.DataFrame | None:
     """The paper's ablation table ``name``, for SuperPoint only: its ablations and Fig. 6 are SuperPoint's."""
-    return refs.get(name) if s.extractor == "superpoint" else None
+    return refs.get(name) if s.extractor == PAPER_ABLATION_EXTRACTOR else None
 
 
 def _trained_window(evaluations: Sequence[Evaluation]) -> dict[tuple, Evaluation]:

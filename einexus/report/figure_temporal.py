@@ -15,7 +15,7 @@ from matplotlib.ticker import FixedLocator, NullLocator  # noqa: E402
 
 from einexus.errors import DataError  # noqa: E402
 from einexus.io import atomic_path  # noqa: E402
-from einexus.report.reference import load_reference  # noqa: E402
+from einexus.report.reference import PAPER_ABLATION_EXTRACTOR, load_reference  # noqa: E402
 from einexus.report.summaries import Summary  # noqa: E402
 from einexus.report.tables import (  # noqa: E402
     PAPER_SUFFIX,
@@ -33,7 +33,7 @@ X_TICKS_MS = (50, 100, 200, 400, 800)
 
 def temporal_label(s: Summary) -> str:
     """The figure's name of a curve: 'Ours (SuperPoint)'; a SuperPoint baseline by its own name."""
-    if modality(s.method) == "intra" and s.extractor == "superpoint":
+    if modality(s.method) == "intra" and s.extractor == PAPER_ABLATION_EXTRACTOR:
         return s.method
     return f"{s.method} ({extractor_name(s)})"
 

@@ -19,6 +19,8 @@ if TYPE_CHECKING:  # importlib.resources.abc is new in Python 3.11
 
 PACKAGE = "einexus"
 FOLDER = "reference"
+# The extractor of the paper's ablations (Tables 4 and 5) and Fig. 6: only its rows have the paper's numbers
+PAPER_ABLATION_EXTRACTOR = "superpoint"
 
 
 def _folder() -> Traversable:

@@ -31,7 +31,7 @@ from einexus.names import (
     OURS,
     TEACHER_ON_EVENTS,
 )
-from einexus.report.reference import load_reference
+from einexus.report.reference import PAPER_ABLATION_EXTRACTOR, load_reference
 from einexus.report.summaries import TASK_METRICS, Summary
 
 PAPER_SUFFIX = "_paper"
@@ -142,8 +142,8 @@ def _rpe_order(r: RowName) -> tuple:
     return (EXTRACTORS.index(r.extractor), method_rank(r.method), _rank(r.matcher, MATCHER_ORDER))
 
 
-def _is_superpoint_ours(s: Summary) -> bool:
-    return s.extractor == "superpoint" and _norm(s.method) == _norm(OURS)
+def _is_paper_ablation_ours(s: Summary) -> bool:
+    return s.extractor == PAPER_ABLATION_EXTRACTOR and _norm(s.method) == _norm(OURS)
 
 
 @dataclass(frozen=True)
@@ -304,7 +304,9 @@ TABLES: dict[str, TableSpec] = {
                 method_rank(s.method),
                 _rank(s.representation, tuple(REPRESENTATIONS)),
             ),
-            paper_key=lambda s: (_norm(representation_label(s)),) if s.extractor == "superpoint" else None,
+            paper_key=lambda s: (
+                (_norm(representation_label(s)),) if s.extractor == PAPER_ABLATION_EXTRACTOR else None
+            ),
             reference_key=lambda r: (_norm(r["representation"]),),
         ),
         TableSpec(
@@ -318,7 +320,7 @@ TABLES: dict[str, TableSpec] = {
             identity=_loss_identity,
             key_columns=("l_feats", "l_score", "l_desc", "extractor", "method", "representation"),
             order=lambda s: _loss_order(loss_flags(s), s),
-            paper_key=lambda s: tuple(loss_flags(s).values()) if _is_superpoint_ours(s) else None,
+            paper_key=lambda s: tuple(loss_flags(s).values()) if _is_paper_ablation_ours(s) else None,
             reference_key=lambda r: (int(r["l_feats"]), int(r["l_score"]), int(r["l_desc"])),
         ),
         TableSpec(
