@@ -6,6 +6,9 @@ weights file is needed. One step is the forward pass, the full LFD loss against 
 backward pass and an AdamW update, on one thread. The two precisions alternate step by step, so that a
 machine that slows down in between slows both. The script prints, per student, the median step time of
 each precision, their ratio, and the relative difference of the two precisions' losses at the same weights.
+With random teachers a loss can be tiny (a teacher-initialised SiLK student on random bins: L_desc 0.008), and
+the gap then shows bfloat16's own floor (about 0.03 on L_desc, the L1 distance of two rounded unit
+descriptors) rather than a training's: the trained students' final losses differ by under 0.1%.
 
 Usage (from the repository root)::
 
