@@ -66,7 +66,7 @@ def _dilated(architecture: dict) -> str:
     return "" if dilations == NO_DILATION else f", dilations {list(map(list, dilations))}"
 
 
-def _low(precision: str) -> str:
+def _precision_note(precision: str) -> str:
     """The label's note of a lowered training precision: the weights it wrote are not float32 training's."""
     return "" if precision == "float32" else f" in {precision}"
 
@@ -152,8 +152,8 @@ def lfd_step(
     info = StudentInfo(
         extractor=name,
         teacher_source=teacher.weights_source,
-        student_source=f"trained:einexus LFD{start}, {steps} steps{_low(train.precision)}, seed {seed}"
-        f"{_dilated(architecture)}",
+        student_source=f"trained:einexus LFD{start}, {steps} steps{_precision_note(train.precision)}, "
+        f"seed {seed}{_dilated(architecture)}",
         representation=representation,
         num_bins=lfd["num_bins"],
         dt_ms=dt_ms,
