@@ -33,14 +33,13 @@ from einexus.features import (
 )
 from einexus.io import write_csv
 from einexus.models.registry import load_image_extractor
-from einexus.options import Opt
+from einexus.options import Opt, OptionalStudentFile
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 
 # the options rpe and similarity share: the method as its file-name slug, and the files it may read
 Method = Annotated[str, Opt(choices=METHOD_SLUGS)]
 ImageFeatures = Annotated[Path, Opt("the image-features store", flag="--image-features")]
-StudentFile = Annotated[Path | None, Opt("the distilled student (method Ours)", flag="--student")]
 Reconstructed = Annotated[
     Path | None, Opt("E_I on a baseline's reconstructions", flag="--reconstructed-features")
 ]
@@ -63,7 +62,7 @@ def rpe_step(
     method: Method,
     extractor_file: Path,
     image_features_file: ImageFeatures,
-    student_file: StudentFile,
+    student_file: OptionalStudentFile,
     pairs: Path,
     sequences: list[Path],
     infer_dt_ms: int,
@@ -97,7 +96,7 @@ def similarity_step(
     method: Method,
     extractor_file: Path,
     image_features_file: ImageFeatures,
-    student_file: StudentFile,
+    student_file: OptionalStudentFile,
     sequences: list[Path],
     infer_dt_ms: int,
     out: Path,

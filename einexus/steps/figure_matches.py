@@ -15,7 +15,7 @@ import numpy as np
 from einexus.evaluate.jobs import open_rpe
 from einexus.gt_matches import ground_truth_matches
 from einexus.names import EXTRACTOR_DISPLAY_NAMES, METHOD_SLUGS
-from einexus.options import Opt
+from einexus.options import Opt, OptionalStudentFile
 from einexus.pairs_file import pair_pose
 from einexus.report.figure_matches import MatchPanel, match_labels, plot_matches
 from einexus.report.figure_pairs import event_image
@@ -26,7 +26,7 @@ def figure_matches_step(
     method: Annotated[str, Opt(choices=METHOD_SLUGS)],
     extractor_file: Path,
     image_features_file: Annotated[Path, Opt(flag="--image-features")],
-    student_file: Annotated[Path | None, Opt(flag="--student")],
+    student_file: OptionalStudentFile,
     matcher_file: Annotated[Path | None, "a trained LightGlue (else MNN)"],
     pairs: Path,
     sequences: list[Path],

@@ -42,7 +42,7 @@ from einexus.evaluate.summary import summarize
 from einexus.io import read_curve_points, write_csv, write_curve_points
 from einexus.models.student_init import STUDENT_INITS, student_init
 from einexus.models.student_io import load_student
-from einexus.options import Opt
+from einexus.options import Opt, TestImageFeatures, TestPairs
 from einexus.provenance import provenance
 from einexus.report.figure_lfd_steps import plot_lfd_steps
 from einexus.steps.lfd import lfd_step
@@ -78,8 +78,8 @@ def lfd_curve_step(
     extractor_file: Path,
     cache_file: Annotated[Path, Opt(flag="--cache")],
     sequences: Annotated[list[Path], "rectified training sequences"],
-    test_image_features: Annotated[Path, Opt("the test image-feature store", flag="--image-features")],
-    test_pairs: Annotated[Path, "the MVSEC-RPE pairs file"],
+    test_image_features: TestImageFeatures,
+    test_pairs: TestPairs,
     test_sequences: list[Path],
     infer_dt_ms: int,
     out_student: Annotated[Path, Opt("the distilled student", flag="--out")],

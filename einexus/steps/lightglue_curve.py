@@ -26,7 +26,7 @@ from einexus.evaluate.summary import summarize
 from einexus.io import read_curve_points, write_csv, write_curve_points
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import INITS
-from einexus.options import Opt
+from einexus.options import LightGlueImages, Opt, StudentFile, TestImageFeatures, TestPairs
 from einexus.pairs_file import pair_pose
 from einexus.report.figure_lightglue_steps import plot_curve
 from einexus.steps.lightglue import Init, InitFrom, TrainingPairs, lightglue_step
@@ -61,13 +61,13 @@ def lightglue_curve_step(
     init: Init,
     init_from: InitFrom,
     extractor_file: Path,
-    images_file: Annotated[Path, Opt("lightglue-images output", flag="--images")],
+    images_file: LightGlueImages,
     events_file: Annotated[Path, Opt("lightglue-events output", flag="--events")],
-    student_file: Annotated[Path, Opt(flag="--student")],
+    student_file: StudentFile,
     train_pairs: TrainingPairs,
     train_sequences: Annotated[list[Path], Opt("rectified training sequences", flag="--sequences")],
-    test_image_features: Annotated[Path, Opt("the test image-feature store", flag="--image-features")],
-    test_pairs: Annotated[Path, "the MVSEC-RPE pairs file"],
+    test_image_features: TestImageFeatures,
+    test_pairs: TestPairs,
     test_sequences: list[Path],
     infer_dt_ms: int,
     out_matcher: Annotated[Path, Opt("the trained matcher", flag="--out")],

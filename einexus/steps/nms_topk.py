@@ -43,7 +43,7 @@ from einexus.features import (
     student_input,
 )
 from einexus.io import write_csv
-from einexus.options import Opt
+from einexus.options import Opt, StudentFile
 from einexus.pairs_file import pair_pose
 from einexus.provenance import provenance
 from einexus.report.figure_nms_topk import plot_nms_topk
@@ -147,7 +147,7 @@ def _paper_value(reference: pd.DataFrame, metric: str, setting: DetectionConfig)
 def figure_nms_topk_step(
     params: dict,
     extractor_file: Path,
-    student_file: Annotated[Path, Opt(flag="--student")],
+    student_file: StudentFile,
     matcher_file: Annotated[Path, "the student's trained LightGlue"],
     pairs: Path,
     sequences: list[Path],

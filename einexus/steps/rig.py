@@ -28,7 +28,7 @@ from einexus.evaluate.summary import summarize, summary_metrics
 from einexus.features import DetectionConfig, Features, image_features, student_input, student_window_features
 from einexus.io import write_csv
 from einexus.names import BASELINE_DISPLAY_NAMES, BASELINES
-from einexus.options import Opt
+from einexus.options import Opt, OptionalStudentFile
 from einexus.provenance import provenance
 from einexus.steps.data import sequence_seed, synthetic_spec
 from einexus.tracking import job_run
@@ -135,7 +135,7 @@ def rig_rpe_step(
     out: Path,
     summary: Path,
     run_id: Path,
-    student_file: Annotated[Path | None, Opt("the distilled student (method ours)", flag="--student")] = None,
+    student_file: OptionalStudentFile = None,
     reconstructions: Annotated[list[Path] | None, "one per test sequence"] = None,
     matcher_file: Annotated[Path | None, "rig-lightglue output (method ours)"] = None,
 ) -> None:
