@@ -27,6 +27,7 @@ include: "workflow/rules/extractors.smk"
 include: "workflow/rules/lfd.smk"
 include: "workflow/rules/lfd_curve.smk"
 include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/diagnostics.smk"
 include: "workflow/rules/lightglue.smk"
 include: "workflow/rules/baselines.smk"
 include: "workflow/rules/ec_evaluate.smk"
@@ -72,4 +73,5 @@ rule all:
         "results/figure_lfd_steps.csv",
         "results/table_inference_time.csv",
         [f"results/extractors/{e}_homography.csv" for e in EXTRACTORS],
+        [f"results/diagnostics_{e}.md" for e in DIAGNOSED_EXTRACTORS],
     default_target: True

@@ -337,6 +337,14 @@ inference_time:
 claims:
   bootstrap: 2000              # resamples of the 95% interval of each difference
 
+# results/diagnostics_{extractor}.{csv,md}: where Ours loses RPE against Image-Image, on `num_pairs` validation
+# pairs of the training sequences (evenly spaced over the training pairs; never the test pairs): keypoints,
+# matches, matches correct under the ground-truth epipolar geometry, inliers, and the AUC@20 by terciles of
+# the pairs' time offset, their rotation, the camera's motion inside the event window and its event count
+diagnostics:
+  extractors: [superpoint, disk]
+  num_pairs: 60
+
 # How local jobs start. worker: one process imports torch, MLflow and OpenCV once and forks each job from
 # it (einexus.worker), which saves every job the 7-10 s of those imports. Jobs compute the same; their
 # `benchmark:` files still time them but no longer see their memory and CPU time, so the main run leaves
@@ -347,6 +355,7 @@ execution:
 presets:
   smoke:
     execution: {worker: true}
+    diagnostics: {num_pairs: 4}
     mvsec:
       train: [indoor_flying1]
       test: [indoor_flying4]

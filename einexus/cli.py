@@ -43,6 +43,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "synth-sequence": ("data:synthesize_sequence_step", "render a synthetic sequence in MVSEC's file layout"),
     "rectify": ("data:rectify_step", "rectify an MVSEC recording into the normalized sequence file"),
     "benchmark": ("benchmark:mvsec_benchmark_step", "generate the MVSEC-RPE pairs and the training pairs"),
+    "validation-pairs": (
+        "benchmark:validation_pairs_step",
+        "validation pairs of the training sequences, evenly spaced",
+    ),
     "synth-ec-sequence": ("ec_data:synthesize_ec_step", "render a synthetic sequence in EC's text layout"),
     "download-ec-sequence": (
         "download:download_ec_sequence_step",
@@ -113,6 +117,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "table": ("tables:table_step", "one of the paper's tables from evaluation summaries"),
     "claims": ("claims:claims_step", "the paper's claims, each with a paired-bootstrap verdict"),
+    "pair-diagnostics": (
+        "pair_diagnostics:pair_diagnostics_step",
+        "where Ours loses RPE against Image-Image, on validation pairs",
+    ),
     "synth-rig-sequence": ("rig:synthesize_rig_step", "render a synthetic event + RGB rig recording"),
     "rig-reproject": ("rig:reproject_rig_step", "RGB frames reprojected into the rig's event camera"),
     "rig-rpe": ("rig:rig_rpe_step", "the rig's extrinsic relative pose, event camera vs RGB camera"),

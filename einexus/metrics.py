@@ -318,6 +318,30 @@ def pose_error_deg(R: ArrayLike, t: ArrayLike, T_gt: ArrayLike) -> tuple[float, 
     return err_R, err_t, max(err_R, err_t)
 
 
+def epipolar_distance_px(
+    pts0: ArrayLike, pts1: ArrayLike, K0: ArrayLike, K1: ArrayLike, T_gt: ArrayLike
+) -> FloatArray:
+    """Per match, the larger of its two point-to-epipolar-line distances in pixels under the pose ``T_gt``
+    (camera 0 to 1): how far a match is from being geometrically possible, whatever RANSAC then keeps.
+    NaN for every match when ``T_gt`` has no translation (no epipolar geometry)."""
+    p0, p1 = _points(pts0, "pts0"), _points(pts1, "pts1")
+    _same_length(p0, p1, "pts0 and pts1")
+    T = np.asarray(T_gt, dtype=np.float64)
+    R, t = T[:3, :3], T[:3, 3]
+    if np.linalg.norm(t) < 1e-9:
+        return np.full(len(p0), np.nan)
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    F = np.linalg.inv(_matrix(K1, "K1", (3, 3))).T @ tx @ R @ np.linalg.inv(_matrix(K0, "K0", (3, 3)))
+    if len(p0) == 0:
+        return np.zeros(0)
+    # OpenCV's epipolar lines come normalised (a^2 + b^2 = 1): a point's distance is |line . (x, y, 1)|
+    lines1 = cv2.computeCorrespondEpilines(p0.reshape(-1, 1, 2), 1, F).reshape(-1, 3)
+    lines0 = cv2.computeCorrespondEpilines(p1.reshape(-1, 1, 2), 2, F).reshape(-1, 3)
+    d1 = np.abs(np.sum(lines1[:, :2] * p1, axis=1) + lines1[:, 2])
+    d0 = np.abs(np.sum(lines0[:, :2] * p0, axis=1) + lines0[:, 2])
+    return np.maximum(d0, d1)
+
+
 # ----------------------------------------------------------------------------------------------
 # keypoints and descriptors
 

@@ -55,10 +55,24 @@ def test_known_pose_is_recovered():
     row = evaluate_pair(f0, f1, K, K, T, MATCHER, num_events=500)
     assert list(row) == METRIC_COLUMNS
     assert row["status"] == "ok" and row["num_matches"] == 120
+    assert row["num_correct"] == 120 and row["match_precision"] == 1.0
     assert row["inlier_ratio"] > 0.95 and row["num_inliers"] == round(row["inlier_ratio"] * 120)
     # tight enough that a half-pixel convention slip (keypoints not shifted back by 0.5) would fail
     assert row["err_R"] < 0.02 and row["err_t"] < 0.05
     assert row["pose_error"] == max(row["err_R"], row["err_t"])
+
+
+def test_matches_off_their_ground_truth_epipolar_lines_are_not_correct():
+    """Thirty of 120 image-side keypoints are rolled among themselves, so their matches pair a point with
+    another one's projection: they are counted as matches, but not as correct ones."""
+    f0, f1, T = synthetic_pair()
+    kpts = f1.keypoints.copy()
+    kpts[:30] = np.roll(kpts[:30], 1, axis=0)
+    rolled = Features(kpts, f1.scores, f1.descriptors)
+    row = evaluate_pair(f0, rolled, K, K, T, MATCHER)
+    assert row["num_matches"] == 120
+    assert 90 <= row["num_correct"] <= 93  # a wrong match may still fall within 1 px of its line
+    assert row["match_precision"] == row["num_correct"] / 120
 
 
 def test_the_inlier_ratio_is_the_authors_after_the_cheirality_check():

@@ -251,6 +251,25 @@ def test_pose_inliers_are_those_in_front_of_both_cameras_ransacs_are_not():
 # keypoints and descriptors
 
 
+def test_epipolar_distance_of_a_sideways_baseline_is_the_vertical_offset():
+    """With R = I and t along x, epipolar lines are image rows: a match moved along its row lies on its
+    line (0 px), one moved 3 px down lies 3 px off it, seen from either image."""
+    K = np.array([[200.0, 0.0, 170.0], [0.0, 200.0, 130.0], [0.0, 0.0, 1.0]])
+    T = np.eye(4)
+    T[:3, 3] = [1.0, 0.0, 0.0]
+    p0 = np.array([[50.0, 40.0], [120.0, 200.0]])
+    p1 = p0 + np.array([[17.0, 0.0], [-4.0, 3.0]])
+    np.testing.assert_allclose(m.epipolar_distance_px(p0, p1, K, K, T), [0.0, 3.0], atol=1e-9)
+
+
+def test_epipolar_distance_needs_a_baseline():
+    K = np.eye(3)
+    assert np.isnan(m.epipolar_distance_px([[1.0, 2.0]], [[1.0, 2.0]], K, K, np.eye(4))).all()
+    T = np.eye(4)
+    T[0, 3] = 1.0
+    assert m.epipolar_distance_px(np.zeros((0, 2)), np.zeros((0, 2)), K, K, T).shape == (0,)
+
+
 def test_points_in_image():
     pts = [(0, 0), (639.5, 479.9), (640, 0), (-0.1, 5), (3, 480)]
     assert m.points_in_image(pts, 640, 480).tolist() == [True, True, False, False, False]

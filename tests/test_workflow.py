@@ -283,6 +283,25 @@ def test_claims_table_gives_every_claim_a_verdict_from_the_smoke_runs_items(smok
     assert len(runs) == len(claims) and run_id not in set(runs["run_id_a"])
 
 
+def test_diagnostics_compare_the_methods_on_validation_pairs_of_the_training_sequences(smoke_run):
+    config = yaml.safe_load((smoke_run / "config.yaml").read_text())
+    pairs = read_pairs(smoke_run / "data/benchmarks/mvsec_val_pairs.csv")
+    train = set(read_pairs(smoke_run / "data/benchmarks/mvsec_train_pairs.csv")["sequence"])
+    assert len(pairs) == config["presets"]["smoke"]["diagnostics"]["num_pairs"]
+    assert set(pairs["sequence"]) <= train and not set(pairs["sequence"]) & set(config["mvsec"]["test"])
+    for extractor in config["diagnostics"]["extractors"]:
+        table = pd.read_csv(smoke_run / f"results/diagnostics_{extractor}.csv")
+        whole = table[table["factor"] == "all"].set_index("method")
+        assert list(whole.index) == ["Image-Image", "Teacher on events", "Ours"]
+        assert (whole["num_pairs"] == len(pairs)).all()
+        per_factor = table[table["factor"] != "all"].groupby(["method", "factor"])["num_pairs"].sum()
+        assert (per_factor == len(pairs)).all()  # each factor's terciles split all the pairs
+        items = pd.read_csv(smoke_run / f"results/eval/mvsec_val/rpe/{extractor}/image-image_mnn.csv")
+        assert (items["num_correct"].dropna() <= items["num_matches"].dropna()).all()
+        md = (smoke_run / f"results/diagnostics_{extractor}.md").read_text()
+        assert "validation pairs of the training sequences" in md and "Spearman" in md
+
+
 def test_rig_table_comes_from_the_rigs_own_student_and_reconstructions(smoke_run):
     table = pd.read_csv(smoke_run / "results/table_evimo2.csv")
     # the smoke preset's rig baseline is E2VID+ (evimo2.baseline), which the supplement's table does not have

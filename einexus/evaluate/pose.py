@@ -5,6 +5,9 @@ Image-Image baseline side 0 is the image at ``event_t``. ``T_0to1`` maps camera-
 
 ``num_inliers`` and ``inlier_ratio`` count the matches that survive the cheirality check of the chosen
 pose (``PoseEstimate.pose_inliers``), the authors' and SuperGlue's inlier mask, not RANSAC's larger one.
+``num_correct`` counts the matches within ``ransac_threshold_px`` of their epipolar lines under the
+ground-truth pose (``metrics.epipolar_distance_px``), and ``match_precision`` is their share of the matches:
+whether a pair failed for too few matches or for wrong ones, whatever RANSAC made of them.
 
 Status of a pair: ``ok``, ``no_events`` (empty event window), ``no_keypoints`` (either side has none),
 ``too_few_matches`` (fewer than ``min_matches``) or ``ransac_failed`` (``estimate_relative_pose`` gave no
@@ -18,7 +21,7 @@ import math
 import numpy as np
 
 from einexus.features import Features, MatcherConfig
-from einexus.metrics import estimate_relative_pose, inlier_ratio, pose_error_deg
+from einexus.metrics import epipolar_distance_px, estimate_relative_pose, inlier_ratio, pose_error_deg
 
 RANSAC_THRESHOLD_PX = 1.0
 
@@ -28,6 +31,8 @@ METRIC_COLUMNS = [
     "num_kpts0",
     "num_kpts1",
     "num_matches",
+    "num_correct",
+    "match_precision",
     "num_inliers",
     "inlier_ratio",
     "err_R",
@@ -44,6 +49,8 @@ def _row(status: str, num_events: int | None, n0: int | None = None, n1: int | N
         "num_kpts0": nan if n0 is None else int(n0),
         "num_kpts1": nan if n1 is None else int(n1),
         "num_matches": nan,
+        "num_correct": nan,
+        "match_precision": nan,
         "num_inliers": nan,
         "inlier_ratio": nan,
         "err_R": inf,
@@ -72,12 +79,16 @@ def evaluate_pair(
         row["status"] = "no_keypoints"
         return row
     matches = matcher.match(f0, f1)
+    pts0 = f0.pixels[matches[:, 0]]
+    pts1 = f1.pixels[matches[:, 1]]
+    distance = epipolar_distance_px(pts0, pts1, K0, K1, T_0to1)  # NaN without a baseline
     row["num_matches"] = len(matches)
+    if len(matches) and not np.isnan(distance).any():
+        row["num_correct"] = int((distance < ransac_threshold_px).sum())
+        row["match_precision"] = row["num_correct"] / len(matches)
     if len(matches) < max(min_matches, 5):  # the 5-point algorithm needs at least five
         row["status"] = "too_few_matches"
         return row
-    pts0 = f0.pixels[matches[:, 0]]
-    pts1 = f1.pixels[matches[:, 1]]
     est = estimate_relative_pose(pts0, pts1, K0, K1, threshold_px=ransac_threshold_px)
     if est is None:
         row["status"] = "ransac_failed"

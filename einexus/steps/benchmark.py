@@ -1,5 +1,5 @@
-"""Benchmark stage: the MVSEC-RPE pairs file (generated, or the authors'), the training pair list, and the
-EC-RPE pairs file."""
+"""Benchmark stage: the MVSEC-RPE pairs file (generated, or the authors'), the training pair list, the
+validation pairs drawn from it, and the EC-RPE pairs file."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from einexus.benchmark import PairParams, SequenceViews, benchmark_pairs, traini
 from einexus.data.sequence import Sequence
 from einexus.ec_pairs import ECPairParams, ec_pairs
 from einexus.errors import EinexusError
-from einexus.pairs_file import write_pairs
+from einexus.evaluate.jobs import evenly
+from einexus.pairs_file import read_pairs, write_pairs
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 
@@ -80,6 +81,14 @@ def mvsec_benchmark_step(
         run.log_metrics(stats)
         run.log_series("pair_overlap_sorted", np.sort(pairs["overlap"].to_numpy()))
         run.log_artifact(out)
+
+
+def validation_pairs_step(params: dict, train_pairs: Path, out: Path) -> None:
+    """``diagnostics.num_pairs`` pairs of the training sequences, evenly spaced over the training pairs: what
+    a diagnosis or a choice is measured on, never the test pairs (no MLflow run: nothing is computed)."""
+    table = evenly(read_pairs(train_pairs), params["diagnostics"]["num_pairs"])
+    header = {"rule": "validation_pairs", **provenance(params, params["seed"]), "from": str(train_pairs)}
+    write_pairs(table.reset_index(drop=True), out, header)
 
 
 def ec_benchmark_step(params: dict, test: list[Path], out: Path, run_id: Path) -> None:

@@ -336,3 +336,20 @@ def rig_file(camera, sequence):
 
 def rig_files(camera, sequences):
     return [rig_file(camera, s) for s in sequences]
+
+
+# results/diagnostics_{extractor} (workflow/rules/diagnostics.smk): the RPE jobs on validation pairs
+VAL_PAIRS = "data/benchmarks/mvsec_val_pairs.csv"
+VAL_IMAGE_FEATURES = "data/features/mvsec_val/{extractor}_images.h5"
+DIAGNOSED_METHODS = ["image-image", "teacher-events", f"ours-{MAIN_STUDENT}"]
+DIAGNOSED_EXTRACTORS = CFG["diagnostics"]["extractors"]
+
+
+def validation_rpe(extractor, method):
+    return f"results/eval/mvsec_val/rpe/{extractor}/{method}_mnn.csv"
+
+
+def diagnosed_student(w):
+    """The student a validation RPE job of Ours reads, as a named input (none for the other methods)."""
+    sid = w.diagnosed.removeprefix("ours-")
+    return {"student": student(w.extractor, sid)} if sid != w.diagnosed else {}

@@ -4,7 +4,7 @@ description: einexus configuration, after the chosen preset has been merged in
 type: object
 additionalProperties: false
 required: [preset, seed, mlflow, mvsec, download, synthetic, benchmark, extractors, lfd, lightglue, evaluation,
-           baselines, inference_time, evimo2, claims, execution]
+           baselines, inference_time, evimo2, claims, diagnostics, execution]
 definitions:
   extractor_weights:
     type: object
@@ -526,6 +526,13 @@ properties:
     required: [bootstrap]
     properties:
       bootstrap: {type: integer, minimum: 100}
+  diagnostics:
+    type: object
+    additionalProperties: false
+    required: [extractors, num_pairs]
+    properties:
+      extractors: {type: array, uniqueItems: true, items: {$ref: "#/definitions/extractor"}}
+      num_pairs: {type: integer, minimum: 1}
   inference_time:
     type: object
     additionalProperties: false
