@@ -28,7 +28,7 @@ from einexus.report.summaries import (
     load_summaries,
     read_summary,
 )
-from einexus.report.tables import NotRun, build_table, format_number, markdown_document
+from einexus.report.tables import NotRun, build_table, format_number, markdown_document, trained_below_mnn
 from einexus.steps.tables import figure_temporal_step, table_step
 from einexus.tracking import metric_key
 
@@ -256,6 +256,26 @@ def test_rpe_mvsec_step_rows_paper_values_markdown_and_run(store, tmp_path):
     assert run.data.metrics["num_rows"] == 8 and run.data.metrics["num_paper_rows"] == 5
     artifacts = sorted(a.path for a in client().list_artifacts(run_id))
     assert artifacts == ["rpe_mvsec.csv", "rpe_mvsec.md", "rpe_mvsec.runs.csv"]
+
+
+def test_the_markdown_names_the_lightglues_trained_here_that_end_below_mnn():
+    """Only trained rows (f.s., f.t.) are compared, each with MNN of its own extractor and method; a
+    released matcher, a row that did not run and a row without an MNN beside it are left alone."""
+    rows = [
+        ("SuperPoint", "Image-Image", "MNN", 6.5),
+        ("SuperPoint", "Image-Image", "LG (f.s.)", 12.5),
+        ("SuperPoint", "Ours", "MNN", 2.57),
+        ("SuperPoint", "Ours", "LG (f.s.)", 0.92),
+        ("SuperPoint", "Ours", "LG (f.t.)", math.nan),
+        ("DISK", "Image-Image", "MNN", 26.35),
+        ("DISK", "Image-Image", "LG (released)", 21.67),
+        ("DISK", "E2VID+", "LG (f.t.)", 3.0),
+    ]
+    df = pd.DataFrame(rows, columns=["extractor", "method", "matcher", "rpe_auc@20"])
+    note = trained_below_mnn(df)
+    assert "SuperPoint Ours LG (f.s.) 0.92 (MNN 2.57)" in note
+    assert "Image-Image LG" not in note and "E2VID+" not in note and "f.t.)" not in note
+    assert trained_below_mnn(df.iloc[:2]) == ""
 
 
 def test_the_released_lightglue_row_sits_before_the_fine_tuning_and_has_no_paper_value(store, tmp_path):

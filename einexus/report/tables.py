@@ -30,6 +30,7 @@ from einexus.names import (
     LIGHTGLUE_INITS,
     OURS,
     TEACHER_ON_EVENTS,
+    TRAINED_LIGHTGLUE_INITS,
 )
 from einexus.report.reference import PAPER_ABLATION_EXTRACTOR, load_reference
 from einexus.report.summaries import TASK_METRICS, Summary
@@ -570,6 +571,28 @@ def markdown_document(
     return head + markdown_table(table, metrics) + "\nWeights:\n\n" + listing
 
 
+def trained_below_mnn(df: pd.DataFrame, metric: str = "rpe_auc@20") -> str:
+    """The RPE Markdown's note on the LightGlues trained here that end below MNN, for the same extractor
+    and method on the same pairs: rows this preset's training steps did not make worth their cost, said
+    beside the table rather than left for the reader to find (results/claims.md tests each difference)."""
+    if metric not in df or "matcher" not in df:
+        return ""
+    mnn = df[df["matcher"] == "MNN"].set_index(["extractor", "method"])[metric]
+    trained = {LIGHTGLUE_INITS[i] for i in TRAINED_LIGHTGLUE_INITS}
+    below = []
+    for r in df[df["matcher"].isin(trained)].to_dict("records"):
+        base = mnn.get((r["extractor"], r["method"]), math.nan)
+        if r[metric] < base:  # False for a NaN on either side
+            below.append(f"{r['extractor']} {r['method']} {r['matcher']} {r[metric]:.2f} (MNN {base:.2f})")
+    if not below:
+        return ""
+    return (
+        f"Trained here and still below MNN's {metric} on the same pairs, so not trained meaningfully at "
+        f"this preset's steps: {'; '.join(below)}. `results/claims.md` gives each such difference its "
+        "95% interval."
+    )
+
+
 def write_table(
     name: str,
     summaries: list[Summary],
@@ -588,7 +611,8 @@ def write_table(
     spec = table_spec(name)
     table = write_csv_and_runs(df, list(spec.key_columns), out_csv, out_runs)
     policy = tuple(sorted({s.count_failures for s in summaries if s.count_failures}))
-    note = " ".join(n for n in (spec.note, SIMILARITY_FAILURES if spec.task == "similarity" else "") if n)
+    notes = (spec.note, SIMILARITY_FAILURES if spec.task == "similarity" else "", trained_below_mnn(table))
+    note = " ".join(n for n in notes if n)
     dataset = summaries[0].dataset
     text = markdown_document(
         spec.title, table, dataset, policy, out_runs.name, note, metrics=spec.metrics, preset=preset
