@@ -55,7 +55,7 @@ def test_known_pose_is_recovered():
     row = evaluate_pair(f0, f1, K, K, T, MATCHER, num_events=500)
     assert list(row) == METRIC_COLUMNS
     assert row["status"] == "ok" and row["num_matches"] == 120
-    assert row["num_correct"] == 120 and row["match_precision"] == 1.0
+    assert row["num_correct"] == row["num_correct_3px"] == 120 and row["match_precision"] == 1.0
     assert row["inlier_ratio"] > 0.95 and row["num_inliers"] == round(row["inlier_ratio"] * 120)
     # tight enough that a half-pixel convention slip (keypoints not shifted back by 0.5) would fail
     assert row["err_R"] < 0.02 and row["err_t"] < 0.05
@@ -73,6 +73,11 @@ def test_matches_off_their_ground_truth_epipolar_lines_are_not_correct():
     assert row["num_matches"] == 120
     assert 90 <= row["num_correct"] <= 93  # a wrong match may still fall within 1 px of its line
     assert row["match_precision"] == row["num_correct"] / 120
+    # a match 2 px off its epipolar line is correct at 3 px, not at 1 px
+    shifted = f1.keypoints.copy()
+    shifted[:10, 1] += 2.0  # down, across the epipolar lines of a baseline mostly along x
+    row = evaluate_pair(f0, Features(shifted, f1.scores, f1.descriptors), K, K, T, MATCHER)
+    assert row["num_correct"] == 110 and row["num_correct_3px"] == 120
 
 
 def test_the_inlier_ratio_is_the_authors_after_the_cheirality_check():

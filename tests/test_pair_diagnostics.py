@@ -52,6 +52,7 @@ def rpe_rows(pairs: pd.DataFrame, errors, num_events=None) -> pd.DataFrame:
                 "num_kpts0": 500,
                 "num_matches": 100 + i,
                 "num_correct": 50 + i,
+                "num_correct_3px": 60 + i,
                 "match_precision": (50 + i) / (100 + i),
                 "num_inliers": 40 + i if ok else math.nan,
                 "inlier_ratio": 0.4 if ok else math.nan,

@@ -8,6 +8,8 @@ pose (``PoseEstimate.pose_inliers``), the authors' and SuperGlue's inlier mask, 
 ``num_correct`` counts the matches within ``ransac_threshold_px`` of their epipolar lines under the
 ground-truth pose (``metrics.epipolar_distance_px``), and ``match_precision`` is their share of the matches:
 whether a pair failed for too few matches or for wrong ones, whatever RANSAC made of them.
+``num_correct_3px`` loosens that to ``LOOSE_CORRECT_PX`` (LightGlue's positive radius, ``gt_matches``): a
+match correct at 3 px but not at 1 px is the right point, poorly localised.
 
 Status of a pair: ``ok``, ``no_events`` (empty event window), ``no_keypoints`` (either side has none),
 ``too_few_matches`` (fewer than ``min_matches``) or ``ransac_failed`` (``estimate_relative_pose`` gave no
@@ -24,6 +26,7 @@ from einexus.features import Features, MatcherConfig
 from einexus.metrics import epipolar_distance_px, estimate_relative_pose, inlier_ratio, pose_error_deg
 
 RANSAC_THRESHOLD_PX = 1.0
+LOOSE_CORRECT_PX = 3.0
 
 METRIC_COLUMNS = [
     "status",
@@ -32,6 +35,7 @@ METRIC_COLUMNS = [
     "num_kpts1",
     "num_matches",
     "num_correct",
+    "num_correct_3px",
     "match_precision",
     "num_inliers",
     "inlier_ratio",
@@ -50,6 +54,7 @@ def _row(status: str, num_events: int | None, n0: int | None = None, n1: int | N
         "num_kpts1": nan if n1 is None else int(n1),
         "num_matches": nan,
         "num_correct": nan,
+        "num_correct_3px": nan,
         "match_precision": nan,
         "num_inliers": nan,
         "inlier_ratio": nan,
@@ -85,6 +90,7 @@ def evaluate_pair(
     row["num_matches"] = len(matches)
     if len(matches) and not np.isnan(distance).any():
         row["num_correct"] = int((distance < ransac_threshold_px).sum())
+        row["num_correct_3px"] = int((distance < LOOSE_CORRECT_PX).sum())
         row["match_precision"] = row["num_correct"] / len(matches)
     if len(matches) < max(min_matches, 5):  # the 5-point algorithm needs at least five
         row["status"] = "too_few_matches"

@@ -35,7 +35,15 @@ PAIR_KEYS = ["sequence", "view0", "view1"]
 FACTORS = ("time_offset_s", "pair_rotation_deg", "window_rotation_deg", "window_translation_m", "num_events")
 FACTOR_BINS = 3
 AUC_THRESHOLD_DEG = 20
-COUNT_COLUMNS = ("num_kpts0", "num_matches", "num_correct", "match_precision", "num_inliers", "inlier_ratio")
+COUNT_COLUMNS = (
+    "num_kpts0",
+    "num_matches",
+    "num_correct",
+    "num_correct_3px",
+    "match_precision",
+    "num_inliers",
+    "inlier_ratio",
+)
 DIAGNOSTIC_COLUMNS = [
     "method",
     "factor",
@@ -154,17 +162,19 @@ def markdown_diagnostics(
         f"# Where RPE is lost: {extractor}, {num_pairs} validation pairs of the training sequences",
         "",
         "Medians over the pairs; `correct`: matches within RANSAC's 1 px of their ground-truth epipolar",
-        "line; `precision`: their share of the matches.",
+        "line (`at 3 px`: within 3 px, the right point poorly localised too); `precision`: the 1 px share",
+        "of the matches; `inliers`: RANSAC's, after the cheirality check.",
         "",
-        "| method | pairs | ok | AUC@20 | median error (deg) | keypoints | matches | correct | precision"
-        " | inliers |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| method | pairs | ok | AUC@20 | median error (deg) | keypoints | matches | correct | at 3 px"
+        " | precision | inliers |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in table[table["factor"] == "all"].to_dict("records"):
         lines.append(
             f"| {r['method']} | {r['num_pairs']} | {r['num_ok']} | {_cell(r[auc], 2)}"
             f" | {_cell(r['median_pose_error'], 2)} | {_cell(r['median_num_kpts0'], 0)}"
             f" | {_cell(r['median_num_matches'], 0)} | {_cell(r['median_num_correct'], 0)}"
+            f" | {_cell(r['median_num_correct_3px'], 0)}"
             f" | {_cell(r['median_match_precision'], 3)} | {_cell(r['median_num_inliers'], 0)} |"
         )
     methods = list(dict.fromkeys(table["method"]))
