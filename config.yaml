@@ -223,13 +223,15 @@ lfd:
   weight_decay: 1.0e-2
   checkpoint_every: 100
   # The training steps' arithmetic: float32, or bfloat16 autocast (weights, optimizer and validation stay
-  # float32; einexus/train/precision.py). One value, or one per extractor (not listed: float32). bfloat16
-  # is 1.6-2.1x faster per step here (benchmarks/bench_lfd_precision.py). Chosen per extractor on the
-  # validation frames and 60 validation pairs of the training sequences, float32 -> bfloat16, Rep@1 / VDA@1
-  # / MNN AUC@20 (paired bootstrap of the AUC difference): DISK 0.175 / 55.7 / 11.3 -> 0.177 / 55.6 / 9.0
-  # (-2.3 [-7.5, +2.4]); SiLK 0.209 / 40.6 / 1.6 -> 0.208 / 40.7 / 1.2 (-0.3 [-1.9, +1.0]): within noise.
-  # SuperPoint 0.208 / 34.3 / 3.9 -> 0.192 / 35.2 / 3.0: both similarity metrics worse, so it keeps float32.
-  precision: {silk: bfloat16, disk: bfloat16}
+  # float32; einexus/train/precision.py). One value, or one per extractor (not listed: float32). Where the
+  # CPU has bfloat16 instructions (AVX512-BF16, AMX), bfloat16 was 1.5-2.0x faster per step
+  # (benchmarks/bench_lfd_precision.py) and left the validation metrics within noise (60 validation pairs of
+  # the training sequences, float32 -> bfloat16, Rep@1 / VDA@1 / MNN AUC@20: DISK 0.175 / 55.7 / 11.3 ->
+  # 0.177 / 55.6 / 9.0, SiLK 0.209 / 40.6 / 1.6 -> 0.208 / 40.7 / 1.2; SuperPoint lost on both similarity
+  # metrics). On a CPU without them (an AVX2-only AMD EPYC) the SiLK student took 40 s a step instead of
+  # about 2 s, 20x slower: so float32 is the default, and bfloat16, e.g. {silk: bfloat16, disk: bfloat16},
+  # is for machines where that benchmark measures it faster. A job warns when it would be emulated.
+  precision: float32
   student:
     # random: the authors' VGG student from scratch (the widths below); teacher: a copy of the teacher
     # (SuperPoint's VGG, SiLK's VGG, DISK's U-Net) whose input conv reads the bins (models/student_init.py).

@@ -5,7 +5,8 @@ import torch
 
 from einexus.errors import EinexusError
 from einexus.names import EXTRACTORS
-from einexus.train.precision import PRECISIONS, autocast, precision_for
+from einexus.train import precision
+from einexus.train.precision import PRECISIONS, autocast, bfloat16_warning, precision_for
 
 
 def test_bfloat16_lowers_a_convolution_and_float32_leaves_it() -> None:
@@ -41,3 +42,20 @@ def test_the_schema_takes_one_precision_or_one_per_extractor() -> None:
     assert tuple(schema["definitions"]["precision"]["enum"]) == PRECISIONS
     per_extractor = schema["properties"]["lfd"]["properties"]["precision"]["oneOf"][1]["properties"]
     assert tuple(per_extractor) == EXTRACTORS
+
+
+def test_bfloat16_on_a_cpu_that_emulates_it_is_warned_about(monkeypatch) -> None:
+    monkeypatch.setattr(precision, "native_bfloat16", lambda: False)
+    line = bfloat16_warning("bfloat16", "silk")
+    assert line is not None and "lfd.precision bfloat16 for silk" in line and "slower" in line
+    assert bfloat16_warning("float32", "silk") is None
+    monkeypatch.setattr(precision, "native_bfloat16", lambda: True)
+    assert bfloat16_warning("bfloat16", "silk") is None
+
+
+def test_native_bfloat16_follows_torchs_cpu_probes(monkeypatch) -> None:
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False, raising=False)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: True, raising=False)
+    assert precision.native_bfloat16()
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False, raising=False)
+    assert not precision.native_bfloat16()

@@ -21,7 +21,7 @@ from einexus.tracking import job_run
 from einexus.train.lfd import Curve, TrainParams, distil
 from einexus.train.lfd_data import CacheParams, build_teacher_cache, read_teacher_cache
 from einexus.train.losses import ABLATIONS
-from einexus.train.precision import precision_for
+from einexus.train.precision import precision_for, warn_if_emulated
 from einexus.train.views import ViewParams
 
 # measure(step, student, info, validation) -> metrics: ``train.lfd.Curve.measure`` with the student's info
@@ -145,6 +145,7 @@ def lfd_step(
         nms_radius=ev["nms_radius"],
         precision=precision_for(lfd["precision"], name),
     )
+    warn_if_emulated(train.precision, name)
     seed = params["seed"]
     torch.manual_seed(seed)  # the same initial student for every ablation of one extractor
     steps = train.epochs * (cache.num_views // train.batch)
