@@ -26,6 +26,7 @@ import pandas as pd
 
 from einexus.data.sequence import Sequence
 from einexus.errors import EinexusError
+from einexus.evaluate import pose
 from einexus.evaluate.summary import item_errors
 from einexus.geometry import relative_pose
 from einexus.metrics import error_auc, rotation_error_deg
@@ -35,14 +36,12 @@ PAIR_KEYS = ["sequence", "view0", "view1"]
 FACTORS = ("time_offset_s", "pair_rotation_deg", "window_rotation_deg", "window_translation_m", "num_events")
 FACTOR_BINS = 3
 AUC_THRESHOLD_DEG = 20
-COUNT_COLUMNS = (
-    "num_kpts0",
-    "num_matches",
-    "num_correct",
-    "num_correct_3px",
-    "match_precision",
-    "num_inliers",
-    "inlier_ratio",
+# the RPE rows' per-pair counts and shares (num_kpts1 is the image side's, alike for every method;
+# num_events is a factor)
+COUNT_COLUMNS = tuple(
+    c
+    for c in pose.METRIC_COLUMNS
+    if c not in ("status", "num_events", "num_kpts1", "err_R", "err_t", "pose_error")
 )
 DIAGNOSTIC_COLUMNS = [
     "method",
