@@ -228,9 +228,10 @@ lfd:
   # (benchmarks/bench_lfd_precision.py) and left the validation metrics within noise (60 validation pairs of
   # the training sequences, float32 -> bfloat16, Rep@1 / VDA@1 / MNN AUC@20: DISK 0.175 / 55.7 / 11.3 ->
   # 0.177 / 55.6 / 9.0, SiLK 0.209 / 40.6 / 1.6 -> 0.208 / 40.7 / 1.2; SuperPoint lost on both similarity
-  # metrics). On a CPU without them (an AVX2-only AMD EPYC) the SiLK student took 40 s a step instead of
-  # about 2 s, 20x slower: so float32 is the default, and bfloat16, e.g. {silk: bfloat16, disk: bfloat16},
-  # is for machines where that benchmark measures it faster. A job warns when it would be emulated.
+  # metrics). On a CPU without them it is emulated: on an AVX2-only AMD EPYC that benchmark gave SuperPoint
+  # 0.63 -> 10.5 s a step and SiLK 2.1 -> 54 s, 17-26x slower. So float32 is the default, and bfloat16
+  # (e.g. {silk: bfloat16, disk: bfloat16}) is for machines where that benchmark measures it faster. A job
+  # warns when it would be emulated.
   precision: float32
   student:
     # random: the authors' VGG student from scratch (the widths below); teacher: a copy of the teacher

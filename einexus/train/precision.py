@@ -1,7 +1,7 @@
 """Training precision: float32, or bfloat16 autocast, which halves the convolutions' cost on CPUs with
 bfloat16 instructions (``benchmarks/bench_lfd_precision.py``). On a CPU without them (AVX2 only) oneDNN
-emulates bfloat16 and a step is many times slower: a SiLK student took 40 s a step there against about 2 s
-in float32, so ``bfloat16_warning`` says so before such a training starts.
+emulates bfloat16 and a step is many times slower (on an AVX2-only AMD EPYC, a SiLK student's step: 54 s
+against 2.1 s in float32), so ``bfloat16_warning`` says so before such a training starts.
 
 The weights, the optimizer's state and the gradients stay float32 (autocast only lowers the operations
 inside it), so a checkpoint is the same file either way; validation and evaluation run in float32.
