@@ -328,12 +328,10 @@ def epipolar_distance_px(
     _same_length(p0, p1, "pts0 and pts1")
     T = np.asarray(T_gt, dtype=np.float64)
     R, t = T[:3, :3], T[:3, 3]
-    if np.linalg.norm(t) < 1e-9:
+    if len(p0) == 0 or np.linalg.norm(t) < 1e-9:
         return np.full(len(p0), np.nan)
     tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
     F = np.linalg.inv(_matrix(K1, "K1", (3, 3))).T @ tx @ R @ np.linalg.inv(_matrix(K0, "K0", (3, 3)))
-    if len(p0) == 0:
-        return np.zeros(0)
     # OpenCV's epipolar lines come normalised (a^2 + b^2 = 1): a point's distance is |line . (x, y, 1)|
     lines1 = cv2.computeCorrespondEpilines(p0.reshape(-1, 1, 2), 1, F).reshape(-1, 3)
     lines0 = cv2.computeCorrespondEpilines(p1.reshape(-1, 1, 2), 2, F).reshape(-1, 3)

@@ -61,6 +61,6 @@ def bfloat16_warning(precision: str, extractor: str) -> str | None:
 
 
 def warn_if_emulated(precision: str, extractor: str) -> None:
-    """Print ``bfloat16_warning`` to the job's console and log, if there is one."""
+    """Print ``bfloat16_warning`` to the job's stderr (its log under Snakemake), if there is one."""
     if line := bfloat16_warning(precision, extractor):
         print(line, file=sys.stderr)
