@@ -69,7 +69,13 @@ def test_the_same_command_continues_an_interrupted_run(tmp_path, sig):
     work = smoke_workdir(tmp_path / "work")
     cmd, env = snakemake_call(work, TARGET, cores=1)
     run = subprocess.Popen(
-        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+        cmd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+        # a shell's background job inherits SIGINT ignored: the run must see Ctrl-C however pytest started
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         deadline = time.monotonic() + 300
