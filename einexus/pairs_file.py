@@ -82,3 +82,15 @@ def read_pairs(path: str | Path) -> pd.DataFrame:
     if df.empty:
         raise DataError(path, "holds a header line but no pairs")
     return df
+
+
+def evenly_spaced(total: int, count: int) -> np.ndarray:
+    """``count`` indices spread evenly over ``range(total)`` (all of them if there are fewer)."""
+    if total <= count:
+        return np.arange(total)
+    return np.round(np.linspace(0, total - 1, count)).astype(int)
+
+
+def evenly(table: pd.DataFrame, count: int) -> pd.DataFrame:
+    """``count`` rows of ``table`` spread evenly over it (all of them if it has fewer)."""
+    return table.iloc[evenly_spaced(len(table), count)]

@@ -52,7 +52,7 @@ from einexus.models.matcher_io import MatcherInfo, load_matcher
 from einexus.models.registry import load_image_extractor
 from einexus.models.student_io import StudentInfo, load_student
 from einexus.names import BASELINE_DISPLAY_NAMES, IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS
-from einexus.pairs_file import POSE_COLUMNS, pair_pose, read_pairs
+from einexus.pairs_file import POSE_COLUMNS, evenly_spaced, pair_pose, read_pairs
 
 METHODS = (IMAGE_IMAGE, OURS, TEACHER_ON_EVENTS)
 BASELINES = tuple(BASELINE_DISPLAY_NAMES.values())
@@ -427,18 +427,6 @@ def open_rpe(
 
 
 # ---------------------------------------------------------------------------------------- similarity
-
-
-def evenly_spaced(total: int, count: int) -> np.ndarray:
-    """``count`` indices spread evenly over ``range(total)`` (all of them if there are fewer)."""
-    if total <= count:
-        return np.arange(total)
-    return np.round(np.linspace(0, total - 1, count)).astype(int)
-
-
-def evenly(table: pd.DataFrame, count: int) -> pd.DataFrame:
-    """``count`` rows of ``table`` spread evenly over it (all of them if it has fewer)."""
-    return table.iloc[evenly_spaced(len(table), count)]
 
 
 def select_frames(seqs: dict[str, Sequence], num_frames: int, max_dt_s: float) -> list[tuple[str, int]]:

@@ -15,8 +15,7 @@ from einexus.benchmark import PairParams, SequenceViews, benchmark_pairs, traini
 from einexus.data.sequence import Sequence
 from einexus.ec_pairs import ECPairParams, ec_pairs
 from einexus.errors import EinexusError
-from einexus.evaluate.jobs import evenly
-from einexus.pairs_file import read_pairs, write_pairs
+from einexus.pairs_file import evenly, read_pairs, write_pairs
 from einexus.provenance import provenance
 from einexus.tracking import job_run
 

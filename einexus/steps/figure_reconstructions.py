@@ -16,9 +16,9 @@ import pandas as pd
 from einexus.data.reconstructed import Reconstruction
 from einexus.data.sequence import open_sequences
 from einexus.errors import DataError
-from einexus.evaluate.jobs import evenly_spaced
 from einexus.io import write_csv_and_runs
 from einexus.names import BASELINE_DISPLAY_NAMES
+from einexus.pairs_file import evenly_spaced
 from einexus.report.figure_reconstructions import ReconstructionRow, plot_reconstructions
 
 QUALITY_COLUMNS = ["method", "sequence", "weights", "mse", "ssim", "num_frames"]

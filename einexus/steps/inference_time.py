@@ -38,7 +38,7 @@ import torch
 from einexus.data.sequence import Sequence, open_sequences
 from einexus.device import device_label, resolve_device
 from einexus.errors import EinexusError
-from einexus.evaluate.jobs import IMAGE_IMAGE, OURS, JobModels, evenly, image_size_of, read_rpe_pairs
+from einexus.evaluate.jobs import IMAGE_IMAGE, OURS, JobModels, image_size_of, read_rpe_pairs
 from einexus.features import (
     DetectionConfig,
     Features,
@@ -53,6 +53,7 @@ from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.reconstruction import Reconstructor, load_reconstructor
 from einexus.names import BASELINE_DISPLAY_NAMES, BASELINES
 from einexus.options import Opt
+from einexus.pairs_file import evenly
 from einexus.provenance import provenance
 from einexus.reconstruct import to_uint8, window_voxel
 from einexus.report.inference_time import STAGES, write_inference_table

@@ -35,7 +35,6 @@ from einexus.evaluate.jobs import (
     TEACHER_ON_EVENTS,
     Evaluator,
     evaluate_rpe,
-    evenly,
     open_rpe,
 )
 from einexus.evaluate.summary import summarize
@@ -43,6 +42,7 @@ from einexus.io import read_curve_points, write_csv, write_curve_points
 from einexus.models.student_init import STUDENT_INITS, student_init
 from einexus.models.student_io import load_student
 from einexus.options import Opt, TestImageFeatures, TestPairs
+from einexus.pairs_file import evenly
 from einexus.provenance import provenance
 from einexus.report.figure_lfd_steps import plot_lfd_steps
 from einexus.steps.lfd import lfd_step

@@ -21,13 +21,13 @@ from typing import Annotated
 import pandas as pd
 
 from einexus.evaluate import pose
-from einexus.evaluate.jobs import OURS, Evaluator, evenly, image_size_of, open_rpe
+from einexus.evaluate.jobs import OURS, Evaluator, image_size_of, open_rpe
 from einexus.evaluate.summary import summarize
 from einexus.io import read_curve_points, write_csv, write_curve_points
 from einexus.models.lightglue import LightGlueMatcher
 from einexus.models.matcher_io import INITS
 from einexus.options import LightGlueImages, Opt, StudentFile, TestImageFeatures, TestPairs
-from einexus.pairs_file import pair_pose
+from einexus.pairs_file import evenly, pair_pose
 from einexus.report.figure_lightglue_steps import plot_curve
 from einexus.steps.lightglue import Init, InitFrom, TrainingPairs, lightglue_step
 

@@ -24,7 +24,6 @@ from einexus.evaluate.jobs import (
     OURS,
     PAIR_COLUMNS,
     JobModels,
-    evenly,
     image_size_of,
     progress_bar,
     read_rpe_pairs,
@@ -44,7 +43,7 @@ from einexus.features import (
 )
 from einexus.io import write_csv
 from einexus.options import Opt, StudentFile
-from einexus.pairs_file import pair_pose
+from einexus.pairs_file import evenly, pair_pose
 from einexus.provenance import provenance
 from einexus.report.figure_nms_topk import plot_nms_topk
 from einexus.report.reference import load_reference
