@@ -76,7 +76,9 @@ def test_terciles_split_the_same_pairs_for_every_method_and_score_each_bin():
     factors = pd_.pair_factors(pairs, {"s": SpinningSequence(0.0)}, dt_s=0.4)
     image = rpe_rows(pairs, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     events = rpe_rows(pairs, [2.0, 4.0, 15.0, 25.0, math.inf, math.inf], num_events=[10, 20, 30, 40, 50, 60])
-    table = pd_.diagnose({"Image-Image": image, "Ours": events}, factors, count_failures=True)
+    table = pd_.diagnose(
+        pd_.join_factors({"Image-Image": image, "Ours": events}, factors), count_failures=True
+    )
     assert list(table.columns) == pd_.DIAGNOSTIC_COLUMNS
     offset = table[(table["factor"] == "time_offset_s") & (table["method"] == "Ours")]
     assert list(offset["bin"]) == ["1/3", "2/3", "3/3"] and list(offset["num_pairs"]) == [2, 2, 2]
@@ -99,11 +101,13 @@ def test_rank_correlations_follow_the_pose_error_and_count_failures_as_the_large
     factors = pd_.pair_factors(pairs, {"s": SpinningSequence(0.0)}, dt_s=0.4)
     rising = rpe_rows(pairs, [1.0, 2.0, 3.0, math.inf])
     falling = rpe_rows(pairs, [math.inf, 3.0, 2.0, 1.0])
-    rho = pd_.rank_correlations({"rising": rising, "falling": falling}, factors)
+    rho = pd_.rank_correlations(pd_.join_factors({"rising": rising, "falling": falling}, factors))
     assert rho.loc["rising", "time_offset_s"] == pytest.approx(1.0)
     assert rho.loc["falling", "time_offset_s"] == pytest.approx(-1.0)
     assert "num_events" not in rho.columns  # no method here read events
-    md = pd_.markdown_diagnostics(pd_.diagnose({"rising": rising}, factors, False), rho, "SuperPoint", 4)
+    md = pd_.markdown_diagnostics(
+        pd_.diagnose(pd_.join_factors({"rising": rising}, factors), False), rho, "SuperPoint", 4
+    )
     assert md.startswith("# Where RPE is lost: SuperPoint, 4 validation pairs")
     assert "| rising | 4 | 3 |" in md
 
@@ -113,4 +117,4 @@ def test_rows_of_other_pairs_are_refused():
     factors = pd_.pair_factors(pairs, {"s": SpinningSequence(0.0)}, dt_s=0.4)
     rows = rpe_rows(pairs, [1.0, 2.0, 3.0]).iloc[:2]
     with pytest.raises(EinexusError, match="Ours's per-pair rows are not the pairs"):
-        pd_.diagnose({"Ours": rows}, factors, False)
+        pd_.join_factors({"Ours": rows}, factors)

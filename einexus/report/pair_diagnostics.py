@@ -114,21 +114,28 @@ def factor_bins(factors: pd.DataFrame, factor: str, num_events: pd.Series) -> pd
     return pd.Series(np.floor(ranks * FACTOR_BINS / len(values)).astype(int), index=factors.index)
 
 
-def diagnose(items: Mapping[str, pd.DataFrame], factors: pd.DataFrame, count_failures: bool) -> pd.DataFrame:
+def join_factors(items: Mapping[str, pd.DataFrame], factors: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Method name -> its per-pair RPE rows joined to the factors of the same pairs (checked), in the order
+    of ``factors``: what ``diagnose`` and ``rank_correlations`` read."""
+    return {m: _joined(df, factors, m) for m, df in items.items()}
+
+
+def diagnose(joined: Mapping[str, pd.DataFrame], count_failures: bool) -> pd.DataFrame:
     """``DIAGNOSTIC_COLUMNS`` per method: all pairs, then each factor's terciles (module docstring).
 
-    ``items``: method name -> its per-pair RPE rows on the pairs of ``factors``. The event count that bins
-    ``num_events`` is the first event-based method's (every event method reads the same windows)."""
-    joined = {m: _joined(df, factors, m) for m, df in items.items()}
+    ``joined``: ``join_factors``' tables. The event count that bins ``num_events`` is the first event-based
+    method's (every event method reads the same windows)."""
+    factors = next(iter(joined.values()))  # every joined table holds the factors, in one order
     event_counts = next((j["num_events"] for j in joined.values() if j["num_events"].notna().any()), None)
+    splits = {  # factor -> (each pair's tercile, the factor's values): the same for every method
+        f: (factor_bins(factors, f, event_counts), event_counts if f == "num_events" else factors[f])
+        for f in FACTORS
+        if f != "num_events" or event_counts is not None
+    }
     rows = []
     for method, table in joined.items():
         rows.append(_bin_row(method, "all", "all", table, pd.Series(dtype=float), count_failures))
-        for factor in FACTORS:
-            if factor == "num_events" and event_counts is None:
-                continue
-            bins = factor_bins(factors, factor, event_counts)
-            values = event_counts if factor == "num_events" else factors[factor]
+        for factor, (bins, values) in splits.items():
             for b in range(FACTOR_BINS):
                 inside = (bins == b).to_numpy()
                 name = f"{b + 1}/{FACTOR_BINS}"
@@ -136,12 +143,12 @@ def diagnose(items: Mapping[str, pd.DataFrame], factors: pd.DataFrame, count_fai
     return pd.DataFrame(rows, columns=DIAGNOSTIC_COLUMNS)
 
 
-def rank_correlations(items: Mapping[str, pd.DataFrame], factors: pd.DataFrame) -> pd.DataFrame:
-    """Per method (rows) and factor (columns), Spearman's rho between the factor and the pose error; a
-    failed pair counts as the largest error. Pearson's correlation of the ranks, which needs no scipy."""
+def rank_correlations(joined: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """Per method (rows) and factor (columns) of ``join_factors``' tables, Spearman's rho between the factor
+    and the pose error; a failed pair counts as the largest error. Pearson's correlation of the ranks, which
+    needs no scipy."""
     out = {}
-    for method, df in items.items():
-        table = _joined(df, factors, method)
+    for method, table in joined.items():
         errors = pd.Series(item_errors(table, "pose_error"), index=table.index).rank()
         values = {f: table[f] for f in FACTORS if table[f].notna().all()}
         out[method] = {f: float(v.rank().corr(errors)) for f, v in values.items()}

@@ -14,7 +14,13 @@ from einexus.io import write_csv, write_text_atomic
 from einexus.names import EXTRACTOR_DISPLAY_NAMES
 from einexus.options import Opt
 from einexus.provenance import provenance
-from einexus.report.pair_diagnostics import diagnose, markdown_diagnostics, pair_factors, rank_correlations
+from einexus.report.pair_diagnostics import (
+    diagnose,
+    join_factors,
+    markdown_diagnostics,
+    pair_factors,
+    rank_correlations,
+)
 from einexus.steps.claims import load_evaluations
 from einexus.tracking import job_run
 
@@ -43,8 +49,9 @@ def pair_diagnostics_step(
         pair_table = read_rpe_pairs(Path(pairs), seqs)
         factors = pair_factors(pair_table, seqs, params["lfd"]["dt_ms"] / 1000.0)
     with job_run("evaluate", f"pair_diagnostics/{extractor}", params, tags, run_id) as run:
-        table = diagnose(by_method, factors, count_failures)
-        correlations = rank_correlations(by_method, factors)
+        joined = join_factors(by_method, factors)
+        table = diagnose(joined, count_failures)
+        correlations = rank_correlations(joined)
         name = EXTRACTOR_DISPLAY_NAMES.get(extractor, extractor)
         write_csv(table, out)
         write_text_atomic(markdown, markdown_diagnostics(table, correlations, name, len(factors)))
