@@ -226,6 +226,8 @@ def _set(config: dict, key: str, value) -> dict:
         ("ec.dt_ms", 40.5, "ec.dt_ms"),
         ("ec.extractors", ["sift"], "ec.extractors.0"),
         ("ec.lfd_crop", {"pooled": 64}, "ec.lfd_crop.full_resolution"),
+        ("lfd.crop", {"pooled": 64, "full_resolution": 48, "sift": 96}, "lfd.crop.sift"),
+        ("lfd.views", {"pooled": 64, "full_resolution": 48, "disk": 0}, "lfd.views.disk"),
     ],
 )
 def test_bad_config_is_one_line(base_config, key, value, named):

@@ -62,6 +62,19 @@ def test_teacher_cache_holds_what_the_teacher_sees(setup) -> None:
     assert (root / "cache.run_id").read_text().strip()
 
 
+def test_an_extractors_own_crop_and_view_count_override_its_kinds(setup, tmp_path) -> None:
+    # lfd.crop / lfd.views: {pooled, full_resolution} per kind, and an extractor's own entry before them
+    root, seqs, _ = setup
+    params = lfd_params()
+    params["lfd"]["crop"]["superpoint"] = 32
+    params["lfd"]["views"]["superpoint"] = 16
+    params["lfd"]["crop"]["silk"] = 40  # another extractor's entry changes nothing for this one
+    teacher_cache_step(params, root / "superpoint.pt", seqs, tmp_path / "c.h5", tmp_path / "c.run_id")
+    cache = read_teacher_cache(tmp_path / "c.h5")
+    assert (cache.crop, cache.num_views) == (32, 16)
+    assert cache.targets["scores"].shape == (16, 1, 32, 32)
+
+
 def _grey(image: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(image.astype(np.float32) / 255.0)[None, None]
 

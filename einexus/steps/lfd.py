@@ -33,6 +33,13 @@ def _kind(stride: int) -> str:
     return "pooled" if stride > 1 else "full_resolution"
 
 
+def per_extractor(setting: dict[str, int], name: str, stride: int) -> int:
+    """``name``'s value of ``lfd.crop`` or ``lfd.views``: its own entry, else its kind's (``_kind``). A kind
+    shares a cost, not a need: DISK's U-Net normalises over the image it sees, so its student needs wider
+    crops than SiLK's local VGG."""
+    return setting.get(name, setting[_kind(stride)])
+
+
 def _new_student(teacher: ImageExtractor, name: str, lfd: dict, init: str) -> tuple[Student, dict, str]:
     """The untrained student of ``init``, the architecture fields of its ``StudentInfo``, and its label's
     word on where it started ("" for the authors' from scratch)."""
@@ -81,10 +88,10 @@ def teacher_cache_step(
     """Run the frozen teacher once over every training view and keep its outputs (``train.lfd_data``)."""
     name, teacher = load_image_extractor(extractor_file)
     lfd, ev = params["lfd"], params["evaluation"]
-    kind = _kind(teacher.stride)
+    crop, views = (per_extractor(lfd[key], name, teacher.stride) for key in ("crop", "views"))
     cache_params = CacheParams(
-        views=ViewParams(lfd["crop"][kind], lfd["rotation_deg"], lfd["flips"]),
-        num_views=lfd["views"][kind],
+        views=ViewParams(crop, lfd["rotation_deg"], lfd["flips"]),
+        num_views=views,
         val_frames_per_sequence=lfd["val_frames_per_sequence"],
         max_dt_s=_max_dt_s(lfd),
         batch=lfd["teacher_batch"],

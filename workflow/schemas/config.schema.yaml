@@ -43,13 +43,14 @@ definitions:
   representation: {type: string, enum: [names.REPRESENTATION_NAMES]}
   losses: {type: string, enum: [score, desc, score+desc, feats+score+desc]}
   dt_ms: {type: integer, minimum: 1, maximum: 10000}
-  per_kind_int:
+  per_kind_int:  # per student kind; an extractor's own entry overrides its kind's
     type: object
     additionalProperties: false
     required: [pooled, full_resolution]
     properties:
       pooled: {type: integer, minimum: 1}
       full_resolution: {type: integer, minimum: 1}
+      names.EXTRACTORS: {type: integer, minimum: 1}
   student_width:
     type: object
     additionalProperties: false
