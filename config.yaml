@@ -204,7 +204,12 @@ lfd:
   losses: feats+score+desc     # score | desc | score+desc | feats+score+desc
   # Views: random crops with rotation and flips, cut once per extractor; the frozen teacher's outputs on
   # them are cached. Pooled students (SuperPoint-like, /8) are ~10x cheaper than the full-resolution ones
-  # (SiLK, DISK), so the two kinds get their own crop, view count and, on CPU, width.
+  # (SiLK, DISK), so the two kinds get their own crop, view count and, on CPU, width. An extractor's own
+  # entry (e.g. disk: 96) overrides its kind's.
+  # More of the same budget did not measure better (240 validation pairs of the training sequences, MNN;
+  # AUC@20, median correct matches at 1 px, RANSAC inliers): SuperPoint's student on 4,800 views (1,200
+  # steps) 2.62 / 18 / 28 against 3.55 / 11 / 19 (-0.93, paired-bootstrap 95% [-2.68, +0.97]); on 60 pairs,
+  # 8 epochs of the same views gave SuperPoint 2.39 against 5.12 and DISK 10.54 against 11.98.
   crop: {pooled: 64, full_resolution: 48}
   views: {pooled: 1200, full_resolution: 960}
   rotation_deg: 10
@@ -420,12 +425,20 @@ presets:
       figure_frames: 1
   # The CPU default, sized so that `snakemake --cores 2 results/table_rpe.csv` fits the 120-min budget on two
   # cores: half the base's test pairs and 512 keypoints (EC's k; LightGlue trains at 256), 4 s sequences (the
-  # reconstructions run over whole sequences) and 800 SuperPoint steps. Everything else is the base.
+  # reconstructions run over whole sequences), 800 SuperPoint steps and DISK's wider distillation crops.
+  # Everything else is the base.
   quick:
     synthetic: {duration_s: 4.0}
     benchmark: {mvsec: {num_pairs: 60}}
     extractors: {training: {superpoint: {steps: 800}}}
     evaluation: {k: 512}
+    # DISK's U-Net normalises over the image it sees, so a 48 px crop teaches its student statistics that a
+    # whole frame does not have. Chosen on 240 validation pairs of the training sequences (MNN; AUC@20,
+    # median correct matches at 1 px, RANSAC inliers, median pose error): 48 px 10.45 / 30 / 30 / 40.0 deg,
+    # 96 px 11.04 / 54 / 49 / 35.5 deg, 128 px 9.90 / 60 / 50 / 39.7 deg (Image-Image 22.34 / 210 / 148 /
+    # 24.4 deg). AUC@20 is within noise (96 - 48 px: +0.58, paired-bootstrap 95% [-1.97, +3.25]); 96 px has
+    # most of the matches' gain at half 128's cost (3.2 s a step, 128 px 6.4 s, 48 px 0.6 s).
+    lfd: {crop: {disk: 96}}
   paper:
     mvsec:
       train: [indoor_flying1, indoor_flying2, indoor_flying3, outdoor_day2]
