@@ -96,6 +96,11 @@ def test_terciles_split_the_same_pairs_for_every_method_and_score_each_bin():
     assert list(counts["high"]) == [20, 40, 60]
 
 
+def test_no_methods_give_an_empty_table_with_the_columns():
+    table = pd_.diagnose({}, count_failures=True)
+    assert table.empty and list(table.columns) == pd_.DIAGNOSTIC_COLUMNS
+
+
 def test_rank_correlations_follow_the_pose_error_and_count_failures_as_the_largest():
     pairs = pairs_table([0.1, 0.2, 0.3, 0.4])
     factors = pd_.pair_factors(pairs, {"s": SpinningSequence(0.0)}, dt_s=0.4)

@@ -124,7 +124,9 @@ def diagnose(joined: Mapping[str, pd.DataFrame], count_failures: bool) -> pd.Dat
     """``DIAGNOSTIC_COLUMNS`` per method: all pairs, then each factor's terciles (module docstring).
 
     ``joined``: ``join_factors``' tables. The event count that bins ``num_events`` is the first event-based
-    method's (every event method reads the same windows)."""
+    method's (every event method reads the same windows). No methods give a table with no rows."""
+    if not joined:
+        return pd.DataFrame(columns=DIAGNOSTIC_COLUMNS)
     factors = next(iter(joined.values()))  # every joined table holds the factors, in one order
     event_counts = next((j["num_events"] for j in joined.values() if j["num_events"].notna().any()), None)
     splits = {  # factor -> (each pair's tercile, the factor's values): the same for every method
