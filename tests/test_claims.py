@@ -268,6 +268,9 @@ def test_paper_values_and_a_missing_reference(tmp_path):
     )
     md = C.markdown_claims(bare, SEED, RESAMPLES, C.item_counts(evs), ["rpe_mvsec", "rpe_ec"])
     assert "Paper tables not found: rpe_mvsec, rpe_ec" in md
+    untested = next(x for x in md.splitlines() if x.startswith("Not tested here"))
+    assert C.CLAIMS[0] not in untested and C.CLAIMS[1] not in untested  # these two have rows
+    assert all(c in untested for c in C.CLAIMS[2:])  # RPE alone: no f.t., Teacher, ablation or Δt rows
 
 
 def test_auc_is_the_summarys_under_either_failure_policy(tmp_path):

@@ -696,6 +696,13 @@ def markdown_claims(
         "",
         f"Verdicts: {tally}.",
     ]
+    untested = [c for c in CLAIMS if c not in set(df["claim"])]
+    if untested:
+        head += [
+            "",
+            "Not tested here, as none of their evaluations is among this file's inputs: "
+            f"{'; '.join(untested)}.",
+        ]
     if missing_references:
         head += [
             "",

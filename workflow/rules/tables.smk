@@ -143,6 +143,8 @@ rule table_inference_time:
 
 # results/claims.{csv,md}: the per-pair files of Tables 2 and 3 and Ours' per-frame files of Tables 4, 5 and
 # Fig. 6 (the reconstruction baselines' similarity rows take part in no claim); each beside its summary.
+# results/claims_rpe.{csv,md}: Table 2's claims alone, from the main job's files, so that the default run
+# (results/table_rpe.csv) has its claims in seconds more; the others are listed there as not tested.
 CLAIMS_SUMMARIES = list(
     dict.fromkeys(
         TABLES["table_rpe"][1]
@@ -154,26 +156,31 @@ CLAIMS_SUMMARIES = list(
         ]
     )
 )
-CLAIMS_ITEMS = [s.removesuffix(".summary.csv") + ".csv" for s in CLAIMS_SUMMARIES]
-CLAIMS_NOT_RUN = [f"mvsec|{r}" for r in NOT_RUN["table_rpe"]] + [f"ec|{r}" for r in NOT_RUN["table_ec_rpe"]]
+MVSEC_NOT_RUN = [f"mvsec|{r}" for r in NOT_RUN["table_rpe"]]
+CLAIMS_SCOPES = {  # results/<name>.csv -> (its summaries, its rows that cannot run)
+    "claims": (CLAIMS_SUMMARIES, MVSEC_NOT_RUN + [f"ec|{r}" for r in NOT_RUN["table_ec_rpe"]]),
+    "claims_rpe": (TABLES["table_rpe"][1], MVSEC_NOT_RUN),
+}
 
 
 rule claims:
     input:
-        per_item=CLAIMS_ITEMS,
-        summaries=CLAIMS_SUMMARIES,
+        per_item=lambda w: [s.removesuffix(".summary.csv") + ".csv" for s in CLAIMS_SCOPES[w.claims][0]],
+        summaries=lambda w: CLAIMS_SCOPES[w.claims][0],
     output:
-        csv="results/claims.csv",
-        markdown="results/claims.md",
-        runs="results/claims.runs.csv",
-        run_id="results/claims.csv.run_id",
+        csv="results/{claims}.csv",
+        markdown="results/{claims}.md",
+        runs="results/{claims}.runs.csv",
+        run_id="results/{claims}.csv.run_id",
+    wildcard_constraints:
+        claims="|".join(CLAIMS_SCOPES),
     params:
         cfg=lambda w: params_json("claims"),
-        not_run=" ".join(f"--not-run {shlex.quote(r)}" for r in CLAIMS_NOT_RUN),
+        not_run=lambda w: " ".join(f"--not-run {shlex.quote(r)}" for r in CLAIMS_SCOPES[w.claims][1]),
     log:
-        "logs/tables/claims.log",
+        "logs/tables/{claims}.log",
     benchmark:
-        "logs/bench/claims.tsv"
+        "logs/bench/{claims}.tsv"
     shell:
         "einexus claims --params {params.cfg:q} --items {input.per_item:q} --out {output.csv}"
         " --markdown {output.markdown} --runs {output.runs} --run-id {output.run_id} {params.not_run} &> {log}"
