@@ -696,7 +696,8 @@ def markdown_claims(
         "",
         f"Verdicts: {tally}.",
     ]
-    untested = [c for c in CLAIMS if c not in set(df["claim"])]
+    tested = set(df["claim"])
+    untested = [c for c in CLAIMS if c not in tested]
     if untested:
         head += [
             "",
